@@ -1,0 +1,18 @@
+# hhor: reconstruct hand-held objects from monocular video (HHOR, SIGGRAPH Asia 2022), as a batch pipeline.
+# Stages live in workflow/rules/*.smk; configuration in config/config.yaml (validated by workflow/schemas).
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/capture.smk"
+include: "workflow/rules/frames.smk"
+
+
+rule all:
+    input:
+        expand("results/{obj}/frames", obj=OBJECTS),

@@ -1,0 +1,3 @@
+# Smallest budget: tests and CI. Short clips, same resolution.
+synthesize:
+  duration_s: 4.0

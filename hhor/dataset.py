@@ -1,0 +1,70 @@
+"""The objects sheet (``config/objects.tsv``): one row per object of a dataset.
+
+Columns: ``id`` (slug used in paths), ``name``, ``subset`` (daily | sculpture), ``has_gt`` (true | false),
+``source``. A source is one of
+
+* ``procedural:<recipe>`` — a built-in object; a synthetic capture is rendered from it;
+* a mesh file (``.obj``, ``.ply``, ``.glb``, ``.gltf``) — a synthetic capture is rendered from that mesh;
+* a directory — a real capture (``video.mp4|MOV``, ``bg.jpg|png``, optional ``gt_mesh.*``), used as is.
+
+Relative paths are taken from the working directory (the project root when run by Snakemake).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+
+COLUMNS = ("id", "name", "subset", "has_gt", "source")
+SUBSETS = ("daily", "sculpture")
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
+_ID = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+
+
+def source_kind(source: str) -> str:
+    """``'procedural'``, ``'mesh'`` or ``'capture'`` for a source string (see the module docstring)."""
+    if source.startswith("procedural:"):
+        return "procedural"
+    if Path(source).suffix.lower() in MESH_SUFFIXES:
+        return "mesh"
+    return "capture"
+
+
+def is_synthetic(source: str) -> bool:
+    """Whether the object's capture is rendered by the synthetic generator."""
+    return source_kind(source) != "capture"
+
+
+def load_objects_sheet(path: str | Path) -> pd.DataFrame:
+    """Read and check an objects sheet; returns a DataFrame indexed by ``id``.
+
+    Raises ValueError naming the file, the row and the problem (missing column, bad id, duplicate id,
+    unknown subset, has_gt not true/false, missing mesh file or capture directory).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"objects sheet {path} does not exist")
+    df = pd.read_csv(path, sep="\t", dtype=str, comment="#").fillna("")
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"objects sheet {path} lacks column(s) {', '.join(missing)} (needs {', '.join(COLUMNS)})")
+    for line, row in zip(range(2, len(df) + 2), df.itertuples()):
+        where = f"objects sheet {path}, line {line} ({row.id!r})"
+        if not _ID.match(row.id):
+            raise ValueError(f"{where}: id must be a lowercase slug (letters, digits, _)")
+        if row.subset not in SUBSETS:
+            raise ValueError(f"{where}: subset must be one of {', '.join(SUBSETS)}, got {row.subset!r}")
+        if row.has_gt.lower() not in ("true", "false"):
+            raise ValueError(f"{where}: has_gt must be true or false, got {row.has_gt!r}")
+        kind = source_kind(row.source)
+        if kind == "mesh" and not Path(row.source).is_file():
+            raise ValueError(f"{where}: mesh file {row.source} does not exist")
+        if kind == "capture" and not Path(row.source).is_dir():
+            raise ValueError(f"{where}: source {row.source!r} is neither procedural:<recipe>, a mesh file nor a capture directory")
+    dup = df["id"][df["id"].duplicated()].tolist()
+    if dup:
+        raise ValueError(f"objects sheet {path}: duplicate id(s) {', '.join(dup)}")
+    df["has_gt"] = df["has_gt"].str.lower() == "true"
+    return df.set_index("id", drop=False)

@@ -1,0 +1,143 @@
+"""Video files and images on disk: reading, writing, and finding a capture's files.
+
+A capture directory holds ``video.mp4`` or ``video.MOV`` (any case) and the empty-background photo
+``bg.jpg`` or ``bg.png``. Images are handled as RGB uint8 arrays (H, W, 3).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+VIDEO_NAMES = ("video.mp4", "video.MOV", "video.mov", "video.MP4")
+BACKGROUND_NAMES = ("bg.jpg", "bg.png", "bg.jpeg", "bg.JPG", "bg.PNG")
+
+
+@dataclass(frozen=True)
+class CaptureFiles:
+    video: Path
+    background: Path
+
+
+def find_capture_files(capture_dir: str | Path) -> CaptureFiles:
+    """Locate the video and background photo of a capture, with a clear error when one is missing."""
+    capture_dir = Path(capture_dir)
+    if not capture_dir.is_dir():
+        raise FileNotFoundError(f"capture directory {capture_dir} does not exist")
+    video = next((capture_dir / n for n in VIDEO_NAMES if (capture_dir / n).is_file()), None)
+    if video is None:
+        raise FileNotFoundError(f"no video in {capture_dir}: expected one of {', '.join(VIDEO_NAMES)}")
+    bg = next((capture_dir / n for n in BACKGROUND_NAMES if (capture_dir / n).is_file()), None)
+    if bg is None:
+        raise FileNotFoundError(
+            f"no background photo in {capture_dir}: expected one of {', '.join(BACKGROUND_NAMES)} "
+            "(a photo of the empty scene taken from the same camera position)"
+        )
+    return CaptureFiles(video, bg)
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    fps: float
+    frame_count: int
+    width: int
+    height: int
+
+
+def open_video(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
+    """Open a video; an unreadable file raises ValueError naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"video {path} does not exist")
+    cap = cv2.VideoCapture(str(path))
+    ok = cap.isOpened()
+    if ok:
+        ok, _ = cap.read()
+        cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+    if not ok:
+        cap.release()
+        raise ValueError(f"cannot read video {path}: not a video file or unsupported codec")
+    info = VideoInfo(
+        fps=float(cap.get(cv2.CAP_PROP_FPS)) or 30.0,
+        frame_count=int(cap.get(cv2.CAP_PROP_FRAME_COUNT)),
+        width=int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+        height=int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+    )
+    return cap, info
+
+
+def iter_frames(path: str | Path) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(index, rgb (H, W, 3) uint8)`` for every decodable frame of a video."""
+    cap, _ = open_video(path)
+    try:
+        index = 0
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            yield index, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            index += 1
+    finally:
+        cap.release()
+
+
+class VideoWriter:
+    """Write RGB uint8 frames to an MPEG-4 (``mp4v``) file atomically: the file appears only on close().
+
+    Use as a context manager; an exception inside the block leaves no output file behind.
+    """
+
+    def __init__(self, path: str | Path, fps: float, width: int, height: int):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
+        self._size = (width, height)
+        self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, self._size)
+        if not self._writer.isOpened():
+            raise RuntimeError(f"OpenCV cannot write an mp4v video at {self._tmp}")
+
+    def write(self, rgb: np.ndarray) -> None:
+        if rgb.shape != (self._size[1], self._size[0], 3) or rgb.dtype != np.uint8:
+            raise ValueError(f"frame must be uint8 {(self._size[1], self._size[0], 3)}, got {rgb.dtype} {rgb.shape}")
+        self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+    def close(self) -> None:
+        self._writer.release()
+        os.replace(self._tmp, self.path)
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self._writer.release()
+            self._tmp.unlink(missing_ok=True)
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as RGB uint8 (H, W, 3); an unreadable file raises ValueError naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image {path} does not exist")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read image {path}: not an image file or corrupt")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def write_image(path: str | Path, image: np.ndarray) -> None:
+    """Write an RGB (H, W, 3) or single-channel (H, W) uint8 image atomically (format from the suffix)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    data = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+    if not cv2.imwrite(str(tmp), data):
+        raise RuntimeError(f"cannot write image {path}")
+    os.replace(tmp, path)

@@ -1,0 +1,46 @@
+# Shared by all rules: config and objects-sheet validation, wildcard constraints, input functions.
+import re
+
+from snakemake.utils import validate
+
+from hhor.dataset import is_synthetic, load_objects_sheet
+
+
+validate(config, schema="../schemas/config.schema.yaml")
+
+SHEET = load_objects_sheet(config["dataset"]["objects"])
+validate(SHEET.assign(has_gt=SHEET["has_gt"].astype(bool)), schema="../schemas/objects.schema.yaml")
+
+_only = config["dataset"].get("only") or []
+_unknown = sorted(set(_only) - set(SHEET.index))
+if _unknown:
+    raise ValueError(f"dataset.only names unknown object id(s) {', '.join(_unknown)} (not in {config['dataset']['objects']})")
+OBJECTS = [o for o in SHEET.index if not _only or o in _only]
+SYNTHETIC = [o for o in SHEET.index if is_synthetic(SHEET.loc[o, "source"])]
+SYNTHETIC_ROOT = config["dataset"]["synthetic_root"]
+
+
+def _alternatives(ids):
+    return "|".join(re.escape(i) for i in ids) or "(?!)"
+
+
+wildcard_constraints:
+    obj=_alternatives(SHEET.index),
+    syn=_alternatives(SYNTHETIC),
+
+
+def capture_dir(obj):
+    """Directory holding the capture of an object: rendered (synthetic) or given (real)."""
+    source = SHEET.loc[obj, "source"]
+    return f"{SYNTHETIC_ROOT}/{obj}" if is_synthetic(source) else source
+
+
+def capture_inputs(wildcards):
+    """Video and background of an object; synthetic ones are produced by synthesize_capture."""
+    if is_synthetic(SHEET.loc[wildcards.obj, "source"]):
+        root = capture_dir(wildcards.obj)
+        return {"video": f"{root}/video.mp4", "bg": f"{root}/bg.png"}
+    from hhor.video import find_capture_files
+
+    files = find_capture_files(capture_dir(wildcards.obj))
+    return {"video": str(files.video), "bg": str(files.background)}

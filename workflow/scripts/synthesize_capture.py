@@ -1,0 +1,15 @@
+"""Snakemake adapter for rule synthesize_capture."""
+import sys
+from pathlib import Path
+
+sys.stderr = open(snakemake.log[0], "w")
+
+from hhor.capture.synthesize import synthesize_capture
+from hhor.config import HandConfig, SynthesizeConfig, section
+
+synthesize_capture(
+    snakemake.params.source,
+    Path(snakemake.output.video).parent,
+    section(SynthesizeConfig, snakemake.params.synthesize, "synthesize"),
+    section(HandConfig, snakemake.params.hand, "hand"),
+)
