@@ -1,0 +1,1 @@
+"""Synthetic HOD captures: objects, rendering, grasp and trajectory."""
