@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from hhor.camera import pixel_rays
+from hhor.capture.noise import fbm, value_noise
 from hhor.capture.render import Light, Part, Renderer, linear_to_srgb, luminance
 
 WALL_COLOURS = [(0.86, 0.84, 0.80), (0.78, 0.82, 0.84), (0.85, 0.80, 0.70), (0.74, 0.78, 0.72), (0.90, 0.89, 0.87)]
@@ -32,41 +33,6 @@ class Background:
 
 
 # ------------------------------------------------------------------ procedural noise
-def value_noise(p: np.ndarray, seed: int) -> np.ndarray:
-    """Smooth lattice value noise of points (N, 3) -> (N,) in [0, 1], deterministic for ``seed``."""
-    cell = np.floor(p)
-    f = p - cell
-    w = (f * f * (3 - 2 * f)).T  # (3, N) smoothstep weights towards the upper corner
-    cell = cell.astype(np.int64).astype(np.uint64).T
-    primes = [np.uint64(73856093), np.uint64(19349663), np.uint64(83492791)]
-    lower = [cell[k] * primes[k] for k in range(3)]
-    upper = [(cell[k] + np.uint64(1)) * primes[k] for k in range(3)]
-    salt = np.uint64((seed * 2654435761) % 2**64)
-    out = np.zeros(len(p))
-    for corner in range(8):
-        bit = [(corner >> k) & 1 for k in range(3)]
-        h = (upper[0] if bit[0] else lower[0]) ^ (upper[1] if bit[1] else lower[1]) ^ (upper[2] if bit[2] else lower[2])
-        h ^= salt
-        h = (h ^ (h >> np.uint64(16))) * np.uint64(0x45D9F3B)
-        h = (h ^ (h >> np.uint64(16))) * np.uint64(0x45D9F3B)
-        h ^= h >> np.uint64(16)
-        weight = np.ones(len(p))
-        for k in range(3):
-            weight *= w[k] if bit[k] else 1 - w[k]
-        out += weight * ((h & np.uint64(0xFFFFFF)).astype(np.float64) / float(0xFFFFFF))
-    return out
-
-
-def fbm(p: np.ndarray, seed: int, octaves: int = 4) -> np.ndarray:
-    """Fractal sum of :func:`value_noise` octaves, points (N, 3) -> (N,) roughly in [0, 1]."""
-    total, amp, norm = np.zeros(len(p)), 1.0, 0.0
-    for o in range(octaves):
-        total += amp * value_noise(p * 2.0**o, seed + 101 * o)
-        norm += amp
-        amp *= 0.5
-    return total / norm
-
-
 def _mix(a, b, t: np.ndarray) -> np.ndarray:
     """Blend colours a, b (3,) by t (N,) -> (N, 3)."""
     return np.asarray(a) + (np.asarray(b) - np.asarray(a)) * t[:, None]
@@ -83,7 +49,7 @@ def _wall_albedo(rng: np.random.Generator, seed: int, poster: tuple[float, float
 
     def albedo(p, face, bary):
         xy = np.stack([p[:, 0], p[:, 1], np.zeros(len(p))], 1)
-        blotch, grain = fbm(xy * 6, seed), value_noise(xy * 300, seed + 1)
+        blotch, grain = fbm(xy * 6, 1.0, seed=seed), value_noise(xy * 300, seed + 1)
         col = base * ((0.94 + 0.08 * blotch) * (0.97 + 0.05 * grain))[:, None]
         if striped:
             band = 0.5 + 0.5 * np.cos(2 * np.pi * p[:, 0] / stripe_w)
@@ -96,7 +62,7 @@ def _wall_albedo(rng: np.random.Generator, seed: int, poster: tuple[float, float
         if inner.any():
             ui, vi = u[inner], v[inner]
             img = _mix(ink[0] * 0.6 + 0.4, ink[1] * 0.8, vi)
-            hills = vi > 0.62 + 0.08 * np.sin(ui * 7 + seed) + 0.05 * fbm(xy[inner] * 20, seed + 3)
+            hills = vi > 0.62 + 0.08 * np.sin(ui * 7 + seed) + 0.05 * fbm(xy[inner] * 20, 1.0, seed=seed + 3)
             img[hills] = ink[2][None] * (0.7 + 0.3 * vi[hills, None])
             for cx, cy, r in discs:
                 in_disc = (ui - cx) ** 2 + ((vi - cy) * (y1 - y0) / (x1 - x0)) ** 2 < r**2
@@ -122,7 +88,7 @@ def _wood_albedo(rng: np.random.Generator, seed: int):
         across = p[:, 2] - (k + 0.3 + 0.4 * offset) * plank
         depth = 0.004 + tilt * np.abs(np.sin(0.8 * p[:, 0] + 6 * offset))
         q = np.stack([p[:, 0] * 2, p[:, 2] * 30, k], 1)
-        r = np.hypot(across, depth) + 0.004 * fbm(q, seed + 5)
+        r = np.hypot(across, depth) + 0.004 * fbm(q, 1.0, seed=seed + 5)
         ring = (r * ring_freq + 5 * offset) % 1.0
         late = np.clip((ring - 0.55) / 0.35, 0, 1) ** 1.5  # dark latewood band at the end of each ring
         streak = value_noise(np.stack([p[:, 0] * 6, p[:, 2] * 500, k], 1), seed + 6)
@@ -139,7 +105,7 @@ def _flat_albedo(colour, seed: int, grain: float = 0.06, scale: float = 40.0):
     colour = np.asarray(colour)
 
     def albedo(p, face, bary):
-        return np.clip(colour * (1 - grain + 2 * grain * fbm(p * scale, seed, 3))[:, None], 0, 1)
+        return np.clip(colour * (1 - grain + 2 * grain * fbm(p * scale, 1.0, 3, seed))[:, None], 0, 1)
 
     return albedo
 
