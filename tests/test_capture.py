@@ -1,0 +1,165 @@
+"""Synthetic capture generator: trajectory, slip, grasp, and the consistency of the rendered ground truth."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from hhor.camera import project, transform_points
+from hhor.capture.grasp import ModelHand, _SignedDistance, make_grasp
+from hhor.capture.objects import make_object
+from hhor.capture.synthesize import synthesize_capture
+from hhor.capture.trajectory import hand_trajectory, slip_transforms
+from hhor.config import SynthesizeConfig
+from hhor.hand.model import HandLayer, load_hand_model
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+TINY = dataclasses.replace(SynthesizeConfig(), width=160, height=120, duration_s=0.5)
+
+
+def test_trajectory_is_rigid_and_shows_every_side():
+    times = np.arange(300) / 30.0
+    R, t = hand_trajectory(times, 10.0, speed=1.0)
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    palm_z = R[:, 2, 2]  # camera-z of the palm normal: -1 palm faces the camera, +1 back faces it
+    assert palm_z.min() < -0.8 and palm_z.max() > 0.8
+    side_x = R[:, 0, 0]
+    assert side_x.min() < -0.6 and side_x.max() > 0.6  # both edges of the hand turn towards the camera
+    assert np.all(np.abs(t[:, 2] - 0.45) < 0.03)
+
+
+def test_speed_scales_the_angular_velocity():
+    times = np.arange(60) / 30.0
+
+    def step_angles(speed):
+        R, _ = hand_trajectory(times, 10.0, speed=speed)
+        return Rotation.from_matrix(R[1:] @ R[:-1].transpose(0, 2, 1)).magnitude()
+
+    slow, normal, fast = (np.median(step_angles(s)) for s in (0.5, 1.0, 2.0))
+    assert normal == pytest.approx(2 * slow, rel=0.25) and fast == pytest.approx(2 * normal, rel=0.25)
+
+
+def test_slip_amplitude_and_zero_slip():
+    times = np.arange(300) / 30.0
+    np.testing.assert_allclose(slip_transforms(times, 10.0, 0.0, 0.0), np.broadcast_to(np.eye(4), (300, 4, 4)), atol=1e-15)
+    T = slip_transforms(times, 10.0, 2.0, 2.0, seed=3)
+    shift = np.linalg.norm(T[:, :3, 3], axis=1)
+    angle = np.rad2deg(Rotation.from_matrix(T[:, :3, :3]).magnitude())
+    assert 0.8e-3 < shift.max() <= 2e-3 + 1e-9 and 0.8 < angle.max() <= 2.0 + 1e-9
+    assert np.abs(np.diff(T[:, :3, 3], axis=0)).max() < 2e-4  # smooth: < 0.2 mm per frame
+
+
+@pytest.fixture(scope="module")
+def model_hand():
+    return ModelHand(load_hand_model(None, "right"))
+
+
+@pytest.mark.parametrize("recipe", ["orange", "bottle", "card"])
+def test_grasp_touches_without_penetrating(model_hand, recipe):
+    asset = make_object(f"procedural:{recipe}")
+    grasp = make_grasp(model_hand, asset.mesh, seed=0)
+    verts_obj = transform_points(np.linalg.inv(grasp.object_to_hand), grasp.hand_vertices)
+    sd = _SignedDistance(asset.mesh)(verts_obj)
+    assert sd.min() > 0.0, "a hand vertex is inside the object"
+    verts, _ = model_hand.pose(grasp.flexion, grasp.spread)
+    np.testing.assert_allclose(verts, grasp.hand_vertices)
+    touching = sum(sd[_finger_vertices(model_hand, f)].min() < 0.006 for f in range(5))
+    assert touching >= 3, f"only {touching} digits touch the {recipe}"
+    assert grasp.object_to_hand[2, 3] > 0.0  # held on the palm side
+
+
+def _finger_vertices(hand, finger):
+    flex = np.zeros((5, 3))
+    rest, _ = hand.pose(flex)
+    flex[finger] = 0.5
+    moved, _ = hand.pose(flex)
+    return np.linalg.norm(moved - rest, axis=1) > 1e-6
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cap") / "duck"
+    info = synthesize_capture("procedural:rubber_duck", out, TINY)
+    return out, info
+
+
+def test_capture_files_and_info(capture):
+    out, info = capture
+    for name in ["video.mp4", "bg.png", "gt_mesh.ply", "gt/capture.npz", "gt/semantic.npz", "gt/contact_sheet.jpg", "gt/info.json"]:
+        assert (out / name).is_file(), name
+    assert info == json.loads((out / "gt" / "info.json").read_text())
+    assert info["frames"] == 15 and not list(out.parent.glob(".*partial*"))
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == 15 and cap.get(cv2.CAP_PROP_FPS) == 30
+    assert cv2.imread(str(out / "bg.png")).shape == (120, 160, 3)
+
+
+def test_ground_truth_is_consistent(capture):
+    out, _ = capture
+    gt = np.load(out / "gt" / "capture.npz")
+    labels = np.load(out / "gt" / "semantic.npz")["labels"]
+    K, w2c = gt["K"], gt["w2c"]
+    np.testing.assert_allclose(K, [[144, 0, 80], [0, 144, 60], [0, 0, 1]])
+    np.testing.assert_allclose(gt["keypoints_2d"], project(gt["keypoints_3d"], K), atol=1e-9)
+    np.testing.assert_allclose(w2c[:, :3, :3], gt["hand_R"]) and np.testing.assert_allclose(w2c[:, :3, 3], gt["hand_T"])
+    # Keypoints come from the hand model posed with the stored theta and betas, moved by the stored R, T.
+    layer = HandLayer(load_hand_model(None, "right"))
+    with torch.no_grad():
+        kp = layer(torch.tensor(gt["hand_pose"])[None], torch.tensor(gt["hand_betas"])[None]).keypoints[0].double().numpy()
+    np.testing.assert_allclose(gt["keypoints_3d"], kp @ gt["hand_R"].transpose(0, 2, 1) + gt["hand_T"][:, None], atol=1e-5)
+    # Visible keypoints fall on hand pixels.
+    uv = np.round(gt["keypoints_2d"] - 0.5).astype(int)
+    vis = gt["keypoints_visible"]
+    inside = (uv[..., 0] >= 0) & (uv[..., 0] < 160) & (uv[..., 1] >= 0) & (uv[..., 1] < 120)
+    assert not np.any(vis & ~inside)
+    t_idx, k_idx = np.nonzero(vis)
+    window = [labels[t, max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2] for t, u, v in zip(t_idx, uv[vis][:, 0], uv[vis][:, 1])]
+    assert np.mean([np.any(w == 1) for w in window]) > 0.95
+    # Object pixels lie inside the projection of the GT mesh moved by the per-frame object-to-hand transform.
+    mesh = trimesh.load(out / "gt_mesh.ply")
+    grasp_inv = np.linalg.inv(gt["grasp_object_to_hand"])
+    for t in range(0, 15, 7):
+        pts = transform_points(w2c[t] @ gt["object_to_hand"][t] @ grasp_inv, np.asarray(mesh.vertices))
+        hull = cv2.convexHull(np.round(project(pts, K) - 0.5).astype(np.int32))
+        mask = np.zeros((120, 160), np.uint8)
+        cv2.fillConvexPoly(mask, hull, 1)
+        obj = labels[t] == 2
+        assert obj.sum() > 20 and (mask[obj] == 1).mean() > 0.99
+    assert set(np.unique(labels)) == {0, 1, 2, 3}
+
+
+def test_capture_is_deterministic(capture, tmp_path):
+    out, _ = capture
+    again = tmp_path / "duck"
+    synthesize_capture("procedural:rubber_duck", again, TINY)
+    for name in ["capture.npz", "semantic.npz"]:
+        a, b = np.load(out / "gt" / name), np.load(again / "gt" / name)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    np.testing.assert_array_equal(cv2.imread(str(out / "bg.png")), cv2.imread(str(again / "bg.png")))
+    other = tmp_path / "duck2"
+    synthesize_capture("procedural:rubber_duck", other, dataclasses.replace(TINY, seed=1))
+    assert not np.allclose(np.load(other / "gt" / "capture.npz")["w2c"], np.load(out / "gt" / "capture.npz")["w2c"])
+
+
+@pytest.mark.skipif(not (SHARED / "hands" / "webxr-generic-hand" / "right.glb").is_file(), reason="../shared/hands is absent")
+def test_webxr_hand_capture(tmp_path):
+    cfg = dataclasses.replace(TINY, hand_mesh="webxr", webxr_hand_dir=str(SHARED / "hands" / "webxr-generic-hand"), duration_s=0.2)
+    info = synthesize_capture("procedural:orange", tmp_path / "o", cfg)
+    labels = np.load(tmp_path / "o" / "gt" / "semantic.npz")["labels"]
+    assert info["hand_mesh"] == "webxr" and (labels == 1).sum() > 100 and (labels == 2).sum() > 100
+
+
+def test_bad_sources_are_named(tmp_path):
+    with pytest.raises(ValueError, match="nonexistent_recipe"):
+        synthesize_capture("procedural:nonexistent_recipe", tmp_path / "x", TINY)
+    with pytest.raises(FileNotFoundError, match="webxr"):
+        synthesize_capture("procedural:orange", tmp_path / "x", dataclasses.replace(TINY, hand_mesh="webxr", webxr_hand_dir=str(tmp_path)))
+    assert not (tmp_path / "x").exists()
