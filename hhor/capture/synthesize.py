@@ -13,6 +13,10 @@ Output directory (``data/synthetic/<id>/``), laid out like a real capture plus `
     gt/contact_sheet.jpg frames with keypoints and semantic overlays
     gt/info.json         what was rendered, with which settings, and how long it took
 
+With ``hand_mesh: webxr`` the shared rigged hand is rendered in the same grasp (same flexion table); the 2D/3D
+keypoints are then that hand's, while ``hand_pose`` is the hand model's pose for the same flexion table, so a
+tracker that fits the model meets a hand shape it does not know.
+
 Files are written into a hidden sibling directory and moved into place only when all are complete.
 """
 
