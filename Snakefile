@@ -11,6 +11,9 @@ configfile: "config/config.yaml"
 include: "workflow/rules/common.smk"
 include: "workflow/rules/capture.smk"
 include: "workflow/rules/frames.smk"
+include: "workflow/rules/hand.smk"
+include: "workflow/rules/masks.smk"
+include: "workflow/rules/neus.smk"
 
 
 rule all:

@@ -1,0 +1,1 @@
+# masks stage rules (see workflow/rules/common.smk for SHEET, OBJECTS, capture_dir, ...).

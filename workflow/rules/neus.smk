@@ -1,0 +1,1 @@
+# neus stage rules (see workflow/rules/common.smk for SHEET, OBJECTS, capture_dir, ...).
