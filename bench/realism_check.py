@@ -17,7 +17,7 @@ import numpy as np
 
 from hhor.capture.synthesize import synthesize_capture
 from hhor.config import SynthesizeConfig
-from hhor.hand.keypoints import detect
+from hhor.hand.keypoints import detect_mediapipe
 from hhor.video import iter_frames
 
 
@@ -39,7 +39,7 @@ def main() -> None:
         render_s = time.perf_counter() - t0
         frames = np.stack([f for i, f in iter_frames(out / "video.mp4") if i % args.every == 0])
         gt = np.load(out / "gt" / "capture.npz")
-        det = detect(frames, "right")
+        det = detect_mediapipe(frames, "right", retry_crop=False)
         err = np.linalg.norm(det.keypoints - gt["keypoints_2d"][:: args.every], axis=2)[det.detected]
         rows.append((out.name, len(frames), det.detected.mean(), np.median(err) if err.size else np.nan, render_s))
     print(f"\nhand mesh: {args.hand_mesh}")

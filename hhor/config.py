@@ -60,7 +60,103 @@ class FramesConfig:
     scale: float = 1.0  # resize factor applied to frames and background (paper: 4K -> 0.5)
 
 
-_SECTIONS: dict[str, type] = {"hand": HandConfig, "synthesize": SynthesizeConfig, "frames": FramesConfig}
+@dataclass(frozen=True)
+class KeypointsConfig:
+    """2D hand keypoints (rule ``detect_keypoints``); the hand side comes from ``hand.side``.
+
+    ``groundtruth`` (synthetic captures only) gives the true projections plus Gaussian noise of ``noise_px`` px
+    per coordinate, with a fraction ``outlier_rate`` of the keypoints moved to uniformly random image points.
+    """
+
+    detector: Literal["mediapipe", "groundtruth"] = "mediapipe"
+    min_confidence: float = 0.3  # MediaPipe's minimum detection confidence
+    retry_crop: bool = True  # re-run the detector on a crop around neighbouring detections where it missed
+    min_detected_fraction: float = 0.5  # stop with an error if fewer frames than this have a hand
+    noise_px: float = 0.0  # groundtruth detector: noise std-dev per coordinate
+    outlier_rate: float = 0.0  # groundtruth detector: fraction of keypoints replaced by random image points
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Whole-sequence hand fit (rule ``fit_hand``): ``E = E_2D + w_temporal E_t + w_reg E_reg``."""
+
+    w_temporal: float = 1e-4  # paper's omega_1
+    w_reg: float = 5e-4  # paper's omega_2
+    robust_scale_px: float = 8.0  # Cauchy scale of the reprojection residual
+    iterations_rt: int = 30  # LBFGS iterations, stage 1 (R, T only)
+    iterations_all: int = 100  # LBFGS iterations, stage 2 (everything), run twice with a PnP re-initialisation
+    share_hand_params: bool = True  # false: theta, beta per frame (paper appendix)
+    focal_px: float | None = None  # None: f = focal_factor * min(H, W)
+    focal_factor: float = 1.2
+    sphere_margin: float = 1.5  # NeuS bounding sphere radius = margin * the hand's radius about its bbox centre
+
+
+@dataclass(frozen=True)
+class NeusConfig:
+    """Dense reconstruction (rules ``train_neus``, ``extract_mesh``); budgets in config/profiles/*.yaml.
+
+    Loss weights are the paper's; ``lr`` is for network weights, ``grid_lr`` for grid features, ``pose_lr`` for
+    the per-frame se(3) corrections. ``warmup`` and ``cos_anneal`` are fractions of ``iterations``.
+    """
+
+    backend: Literal["grid", "mlp"] = "grid"
+    cameras: Literal["groundtruth", "tracked"] = "groundtruth"
+    semantics: Literal["groundtruth", "masks"] = "groundtruth"
+    iterations: int = 2000
+    batch_rays: int = 512
+    n_samples: int = 32
+    n_importance: int = 32
+    up_sample_steps: int = 2
+    lr: float = 1.0e-3
+    grid_lr: float = 1.0e-2
+    pose_lr: float = 1.0e-3
+    warmup: float = 0.05
+    cos_anneal: float = 0.1
+    weight_mask: float = 5.0
+    weight_eikonal: float = 0.1
+    weight_semantic: float = 0.1
+    weight_deformation: float = 10.0
+    holdout_every: int = 10
+    checkpoint_every: int = 500
+    render_scale: float = 0.25
+    mesh_resolution: int = 192
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class MasksConfig:
+    """Semantic maps (rule ``make_masks``): foreground from the background photo, hand/object split, forearm cut.
+
+    ``groundtruth`` (synthetic captures only) copies the rendered labels (forearm -> background). Colour
+    differences are log-ratios of the blurred frame and background (+``dark_offset``, 0-255 scale); see
+    :mod:`hhor.masks.foreground` for how the thresholds combine.
+    """
+
+    source: Literal["estimated", "groundtruth"] = "estimated"
+    blur_sigma: float = 1.0  # Gaussian blur (px) of frame and background before differencing
+    dark_offset: float = 10.0  # added to 0-255 values before the log-ratio (damps noise in dark regions)
+    chroma_threshold: float = 0.10  # log-ratio chroma change that is foreground anywhere
+    brightness_threshold: float = 0.10  # brightening (or darkening with a colour change) that is foreground
+    shadow_chroma: float = 0.15  # darkening with less chroma change than this may be a shadow
+    weak_threshold: float = 0.06  # any change above this is foreground next to confident foreground ...
+    grow_px: int = 15  # ... within this many pixels of it ...
+    near_hand: float = 0.6  # ... and within this fraction of the hand's image size of the hand prior
+    texture_ncc: float = 0.6  # a textured patch that correlates this well with the background is background
+    min_blob: float = 0.001  # connected components smaller than this fraction of the image are dropped
+    max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match
+    skin_bins: int = 16  # colour histogram bins per RGB channel of the per-video hand/object colour models
+    prior_sigma_px: float = 3.0  # softness of the rendered-hand prior at its boundary
+    colour_weight: float = 1.0  # weight of the colour log-likelihood ratio against the prior
+    forearm_margin: float = 1.25  # forearm proxy radius / wrist radius
+    forearm_length_m: float = 0.35
+
+
+_SECTIONS: dict[str, type] = {
+    "hand": HandConfig, "synthesize": SynthesizeConfig, "frames": FramesConfig, "keypoints": KeypointsConfig, "fit": FitConfig,
+    "neus": NeusConfig, "masks": MasksConfig,
+}  # fmt: skip
 
 
 def _check_type(key: str, value: Any, annotation: Any) -> Any:
