@@ -34,3 +34,42 @@ synthesize:
 frames:
   fps: 6.0            # paper: every 5th frame of a 30 fps video
   scale: 1.0          # resize factor for frames and background
+
+keypoints:
+  detector: mediapipe       # mediapipe, or groundtruth (synthetic captures only: true projections + noise)
+  min_confidence: 0.3       # MediaPipe minimum detection confidence
+  retry_crop: true          # re-run MediaPipe on a crop around neighbouring detections where it missed
+  min_detected_fraction: 0.5  # stop with an error when fewer frames than this have a hand
+  noise_px: 0.0             # groundtruth detector: Gaussian noise std-dev per coordinate (px)
+  outlier_rate: 0.0         # groundtruth detector: fraction of keypoints moved to random image points
+  seed: 0
+
+fit:
+  w_temporal: 0.0001        # E_t weight (paper omega_1)
+  w_reg: 0.0005             # E_reg weight (paper omega_2)
+  robust_scale_px: 8.0      # Cauchy scale of the reprojection residual
+  iterations_rt: 30         # LBFGS iterations of stage 1 (R, T only)
+  iterations_all: 100       # LBFGS iterations of stage 2 (everything), run twice around a PnP re-initialisation
+  share_hand_params: true   # false: pose and shape per frame (paper appendix)
+  focal_px: null            # null: f = focal_factor * min(H, W), principal point at the centre
+  focal_factor: 1.2
+  sphere_margin: 1.5        # NeuS bounding sphere = 1.5 x the fitted hand's radius about its bbox centre
+
+masks:
+  source: estimated         # estimated: from frames, background and hand fit; groundtruth: rendered labels (synthetic only)
+  blur_sigma: 1.0           # px, blur of frame and background before differencing
+  dark_offset: 10.0         # added to 0-255 values before the log-ratio (damps noise in dark regions)
+  chroma_threshold: 0.10    # log-ratio chroma change that is foreground anywhere
+  brightness_threshold: 0.10  # brightening, or darkening with a colour change, that is foreground anywhere
+  shadow_chroma: 0.15       # darkening with less chroma change than this may be a cast shadow
+  weak_threshold: 0.06      # weaker changes are foreground only when grown from confident foreground ...
+  grow_px: 80               # ... by at most this many pixels ...
+  near_hand: 0.4            # ... within this fraction of the hand's image size of the rendered hand
+  texture_ncc: 0.6          # textured patches that correlate this well with the background are background
+  min_blob: 0.001           # drop components smaller than this fraction of the image
+  max_changed_fraction: 0.6 # error if most frames differ from the background photo in more pixels than this
+  skin_bins: 16             # RGB histogram bins per channel of the per-video hand/object colour models
+  prior_sigma_px: 3.0       # softness (px) of the rendered-hand prior at its boundary
+  colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
+  forearm_margin: 1.25      # forearm proxy radius / wrist radius
+  forearm_length_m: 0.35

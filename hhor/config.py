@@ -141,8 +141,8 @@ class MasksConfig:
     brightness_threshold: float = 0.10  # brightening (or darkening with a colour change) that is foreground
     shadow_chroma: float = 0.15  # darkening with less chroma change than this may be a shadow
     weak_threshold: float = 0.06  # any change above this is foreground next to confident foreground ...
-    grow_px: int = 15  # ... within this many pixels of it ...
-    near_hand: float = 0.6  # ... and within this fraction of the hand's image size of the hand prior
+    grow_px: int = 80  # ... within this many pixels of it ...
+    near_hand: float = 0.4  # ... and within this fraction of the hand's image size of the hand prior
     texture_ncc: float = 0.6  # a textured patch that correlates this well with the background is background
     min_blob: float = 0.001  # connected components smaller than this fraction of the image are dropped
     max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match

@@ -41,3 +41,48 @@ properties:
     properties:
       fps: {type: number, exclusiveMinimum: 0}
       scale: {type: number, exclusiveMinimum: 0, maximum: 1}
+  keypoints:
+    type: object
+    additionalProperties: false
+    properties:
+      detector: {enum: [mediapipe, groundtruth]}
+      min_confidence: {type: number, minimum: 0, maximum: 1}
+      retry_crop: {type: boolean}
+      min_detected_fraction: {type: number, minimum: 0, maximum: 1}
+      noise_px: {type: number, minimum: 0}
+      outlier_rate: {type: number, minimum: 0, maximum: 1}
+      seed: {type: integer}
+  fit:
+    type: object
+    additionalProperties: false
+    properties:
+      w_temporal: {type: number, minimum: 0}
+      w_reg: {type: number, minimum: 0}
+      robust_scale_px: {type: number, exclusiveMinimum: 0}
+      iterations_rt: {type: integer, minimum: 0}
+      iterations_all: {type: integer, minimum: 0}
+      share_hand_params: {type: boolean}
+      focal_px: {type: ["number", "null"], exclusiveMinimum: 0}
+      focal_factor: {type: number, exclusiveMinimum: 0}
+      sphere_margin: {type: number, exclusiveMinimum: 0}
+  masks:
+    type: object
+    additionalProperties: false
+    properties:
+      source: {enum: [estimated, groundtruth]}
+      blur_sigma: {type: number, exclusiveMinimum: 0}
+      dark_offset: {type: number, minimum: 0}
+      chroma_threshold: {type: number, exclusiveMinimum: 0}
+      brightness_threshold: {type: number, exclusiveMinimum: 0}
+      shadow_chroma: {type: number, minimum: 0}
+      weak_threshold: {type: number, exclusiveMinimum: 0}
+      grow_px: {type: integer, minimum: 0}
+      near_hand: {type: number, minimum: 0}
+      texture_ncc: {type: number, minimum: -1, maximum: 1}
+      min_blob: {type: number, minimum: 0, maximum: 1}
+      max_changed_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      skin_bins: {enum: [4, 8, 16, 32, 64]}
+      prior_sigma_px: {type: number, exclusiveMinimum: 0}
+      colour_weight: {type: number, minimum: 0}
+      forearm_margin: {type: number, exclusiveMinimum: 0}
+      forearm_length_m: {type: number, exclusiveMinimum: 0}

@@ -1,0 +1,30 @@
+"""Semantic maps on rendered captures with the GT hand as the hand fit: IoUs and seconds per frame.
+
+    python bench/bench_masks.py [capture_root] [ids ...]   (default root data/realism/own, every capture in it)
+"""
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from hhor.frames import extract_frames
+from hhor.masks.io import ground_truth_hand, make_masks
+
+root = Path(sys.argv[1] if len(sys.argv) > 1 else "data/realism/own")
+ids = sys.argv[2:] or sorted(p.name for p in root.iterdir() if (p / "gt" / "semantic.npz").is_file())
+print(f"{'object':28s} {'fg IoU':>7s} {'hand':>6s} {'object':>7s} {'s/frame':>8s}")
+rows = []
+with tempfile.TemporaryDirectory() as tmp:
+    for obj in ids:
+        frames = Path(tmp) / obj / "frames"
+        meta = extract_frames(root / obj, frames)
+        fit = Path(tmp) / obj / "fit.npz"
+        np.savez(fit, **ground_truth_hand(root / obj, meta["source_indices"]))
+        info = make_masks(frames, Path(tmp) / obj / "masks", fit_path=fit, capture_dir=root / obj)
+        m = json.loads((Path(tmp) / obj / "masks" / "metrics.json").read_text())
+        rows.append([m["foreground"], m["hand"], m["object"], info["seconds_per_frame"]])
+        print(f"{obj:28s} {m['foreground']:7.3f} {m['hand']:6.3f} {m['object']:7.3f} {info['seconds_per_frame']:8.2f}", flush=True)
+print(f"{'mean':28s} " + " ".join(f"{v:{w}.3f}" for v, w in zip(np.mean(rows, axis=0), (7, 6, 7, 8))))

@@ -1,0 +1,31 @@
+"""Intersection over union of semantic maps against the ground truth.
+
+``IoU(A, B) = |A ∩ B| / |A ∪ B|`` over all pixels of all frames pooled (1.0 when both are empty).
+
+- *foreground IoU*: the estimated foreground before the forearm cut versus GT labels {hand, object, forearm};
+- *class IoU* for hand (1), object (2) and background (0): estimated label == c versus GT label == c, where
+  the GT forearm (3) counts as background.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GT_FOREARM = 3
+CLASSES = {"background": 0, "hand": 1, "object": 2}
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Pooled IoU of two boolean arrays of the same shape."""
+    if a.shape != b.shape:
+        raise ValueError(f"IoU of arrays of different shapes {a.shape} and {b.shape}")
+    union = np.count_nonzero(a | b)
+    return 1.0 if union == 0 else np.count_nonzero(a & b) / union
+
+
+def mask_ious(labels: np.ndarray, foreground: np.ndarray, gt_labels: np.ndarray) -> dict[str, float]:
+    """IoUs (module docstring) of ``labels`` (N, H, W) 0/1/2 and ``foreground`` (N, H, W) bool vs GT (N, H, W) 0-3."""
+    gt = np.where(gt_labels == GT_FOREARM, 0, gt_labels)
+    out = {"foreground": iou(foreground, gt_labels > 0)}
+    out.update({name: iou(labels == c, gt == c) for name, c in CLASSES.items()})
+    return out

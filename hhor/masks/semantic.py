@@ -1,0 +1,118 @@
+"""Semantic maps of a video: 0 background, 1 hand, 2 object (the forearm is background).
+
+Per frame, the fitted hand mesh (cut at the wrist plane, :mod:`hhor.masks.wrist`) is rasterised into a hand
+prior, the forearm frustum into a forearm region, and the foreground is taken from the background photo
+(:mod:`hhor.masks.foreground`), growing weak (shadow-like) changes only near the hand prior. A per-video colour
+model (:mod:`hhor.masks.colour`) learnt from confidently-hand pixels (foreground inside the eroded prior, less
+the colours rarer there than outside: the object covering the hand) against confidently-other ones (foreground
+well outside the dilated prior) then decides each foreground pixel by
+``clip(d / prior_sigma_px, ±2) + colour_weight * llr > 0`` with ``d`` the signed distance (px) to the prior's
+boundary (positive inside): the colour overrides the prior where the object covers the hand and where the
+prior is off by a few pixels. Object = foreground - hand - forearm.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from hhor.config import MasksConfig
+from hhor.masks.colour import ColourModel
+from hhor.masks.foreground import check_background, foreground_mask
+from hhor.masks.rasterize import rasterize_mesh
+from hhor.masks.wrist import forearm_region, hand_side_faces, wrist_plane
+
+BACKGROUND, HAND, OBJECT = 0, 1, 2
+_PRIOR_CLIP = 2.0
+_SURE_PX = 4  # erosion / dilation (px) of the prior that bounds the colour model's training pixels
+_OTHER_PX = 10
+_MAX_SAMPLES = 200_000
+
+
+class SemanticMaps(NamedTuple):
+    """``labels`` (N, H, W) uint8 0/1/2; ``foreground`` (N, H, W) bool before the forearm cut; ``hand_prior`` and
+    ``forearm`` (N, H, W) bool, the rasterised hand and forearm regions."""
+
+    labels: np.ndarray
+    foreground: np.ndarray
+    hand_prior: np.ndarray
+    forearm: np.ndarray
+
+
+def _signed_distance(mask: np.ndarray) -> np.ndarray:
+    m = mask.astype(np.uint8)
+    return cv2.distanceTransform(m, cv2.DIST_L2, 3) - cv2.distanceTransform(1 - m, cv2.DIST_L2, 3)
+
+
+def _near(prior: np.ndarray, fraction: float) -> np.ndarray:
+    """Pixels within ``fraction`` of the prior's bounding-box diagonal of the prior (all pixels if it is empty)."""
+    if not prior.any():
+        return np.ones_like(prior)
+    ys, xs = np.nonzero(prior)
+    size = np.hypot(xs.max() - xs.min(), ys.max() - ys.min())
+    return cv2.distanceTransform((~prior).astype(np.uint8), cv2.DIST_L2, 3) <= fraction * size
+
+
+def _sample(pixels: list[np.ndarray], rng: np.random.Generator) -> np.ndarray:
+    allp = np.concatenate(pixels) if pixels else np.zeros((0, 3), np.uint8)
+    return allp[rng.choice(len(allp), _MAX_SAMPLES, replace=False)] if len(allp) > _MAX_SAMPLES else allp
+
+
+def make_semantic_maps(
+    frames: np.ndarray, bg: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray, hand_vertices: np.ndarray,
+    hand_faces: np.ndarray, wrist_ids: np.ndarray, cfg: MasksConfig = MasksConfig(), observed: np.ndarray | None = None,
+    frames_name: str = "frames", bg_name: str = "background",
+) -> SemanticMaps:
+    """Semantic maps of ``frames`` (N, H, W, 3) uint8 against the background photo ``bg`` (H, W, 3).
+
+    Args:
+        K: (3, 3) intrinsics; R (N, 3, 3), T (N, 3): hand-canonical -> camera per frame.
+        hand_vertices: (V, 3) fitted hand mesh in the canonical frame; hand_faces (F, 3).
+        wrist_ids: (k,) wrist-edge vertex indices (:func:`hhor.masks.wrist.wrist_edge_vertices`).
+        observed: (N,) bool, frames whose hand pose is known (None: all); the others get no hand prior, no
+            forearm cut, and their foreground is labelled object.
+        frames_name, bg_name: how error messages name the inputs.
+    """  # fmt: skip
+    n, h, w = frames.shape[:3]
+    if R.shape != (n, 3, 3) or T.shape != (n, 3):
+        raise ValueError(f"R, T must have shapes ({n}, 3, 3), ({n}, 3) for {n} frames, got {R.shape}, {T.shape}")
+    observed = np.ones(n, bool) if observed is None else np.asarray(observed, bool)
+    background = check_background(frames, bg, cfg, frames_name, bg_name)
+    plane = wrist_plane(hand_vertices, wrist_ids)
+    faces = hand_side_faces(hand_vertices, hand_faces, plane)
+    prior = np.zeros((n, h, w), bool)
+    forearm = np.zeros((n, h, w), bool)
+    foreground = np.zeros((n, h, w), bool)
+    for i in range(n):
+        if observed[i]:
+            prior[i] = rasterize_mesh(hand_vertices @ R[i].T + T[i], faces, K, h, w)
+            forearm[i] = forearm_region(plane, R[i], T[i], K, h, w, cfg) & ~prior[i]
+        foreground[i] = foreground_mask(frames[i], background, _near(prior[i], cfg.near_hand) if observed[i] else None)
+
+    kernel = lambda r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))  # noqa: E731
+    hand_px, other_px = [], []
+    for i in np.nonzero(observed)[0]:
+        body = foreground[i] & ~forearm[i]
+        p = prior[i].astype(np.uint8)
+        hand_px.append(frames[i][body & (cv2.erode(p, kernel(_SURE_PX)) > 0)])
+        other_px.append(frames[i][body & (cv2.dilate(p, kernel(_OTHER_PX)) == 0)])
+    rng = np.random.default_rng(0)
+    inside, other = _sample(hand_px, rng), _sample(other_px, rng)
+    # Object pixels covering the hand contaminate the inside samples; colours rarer inside than outside are dropped.
+    inside = inside[ColourModel(inside, other, cfg.skin_bins).llr(inside) > 0]
+    colour = ColourModel(inside, other, cfg.skin_bins)
+
+    labels = np.zeros((n, h, w), np.uint8)
+    for i in range(n):
+        body = foreground[i] & ~forearm[i]
+        if not observed[i]:
+            labels[i][body] = OBJECT
+            continue
+        score = np.clip(_signed_distance(prior[i]) / cfg.prior_sigma_px, -_PRIOR_CLIP, _PRIOR_CLIP)
+        score += cfg.colour_weight * cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
+        hand = cv2.medianBlur((body & (score > 0)).astype(np.uint8), 5) > 0
+        labels[i][body] = OBJECT
+        labels[i][body & hand] = HAND
+    return SemanticMaps(labels, foreground, prior, forearm)

@@ -1,0 +1,17 @@
+"""Snakemake adapter for rule make_masks."""
+import sys
+from pathlib import Path
+
+sys.stderr = open(snakemake.log[0], "w")
+
+from hhor.config import HandConfig, MasksConfig, section
+from hhor.masks.io import make_masks
+
+make_masks(
+    snakemake.input.frames,
+    Path(snakemake.output.info).parent,
+    section(MasksConfig, snakemake.params.masks, "masks"),
+    fit_path=snakemake.input.get("fit"),
+    capture_dir=snakemake.params.capture_dir,
+    hand_cfg=section(HandConfig, snakemake.params.hand, "hand"),
+)
