@@ -1,1 +1,47 @@
-# hand stage rules (see workflow/rules/common.smk for SHEET, OBJECTS, capture_dir, ...).
+# Hand tracking: 2D keypoints per frame, then a whole-sequence hand fit that gives one calibrated camera per frame.
+
+
+def ground_truth_dir(wildcards):
+    """Capture directory of an object, passed to the stage so that synthetic captures are scored."""
+    return capture_dir(wildcards.obj)
+
+
+rule detect_keypoints:
+    input:
+        frames="results/{obj}/frames",
+    output:
+        keypoints="results/{obj}/hand/keypoints.npz",
+        overlay=report("results/{obj}/hand/keypoints.jpg", category="Hand tracking", subcategory="{obj}"),
+    params:
+        capture_dir=ground_truth_dir,
+        keypoints=config["keypoints"],
+        hand=config["hand"],
+    log:
+        "logs/detect_keypoints/{obj}.log",
+    threads: 1
+    script:
+        "../scripts/detect_keypoints.py"
+
+
+rule fit_hand:
+    input:
+        frames="results/{obj}/frames",
+        keypoints="results/{obj}/hand/keypoints.npz",
+    output:
+        fit="results/{obj}/hand/fit.npz",
+        cameras="results/{obj}/hand/cameras.npz",
+        cameras_sphere="results/{obj}/hand/cameras_sphere.npz",
+        metrics="results/{obj}/hand/metrics.json",
+        picture=report("results/{obj}/hand/fit.jpg", category="Hand tracking", subcategory="{obj}"),
+    params:
+        capture_dir=ground_truth_dir,
+        fit=config["fit"],
+        keypoints=config["keypoints"],
+        hand=config["hand"],
+    log:
+        "logs/fit_hand/{obj}.log",
+    benchmark:
+        "benchmarks/fit_hand/{obj}.tsv"
+    threads: 2
+    script:
+        "../scripts/fit_hand.py"

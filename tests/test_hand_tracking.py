@@ -1,0 +1,196 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from hhor.camera import default_intrinsics, project
+from hhor.config import FitConfig, KeypointsConfig, load_config, stage_config
+from hhor.eval.hand import camera_errors, umeyama
+from hhor.hand.export import bounding_sphere, neus_cameras
+from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, run_lbfgs
+from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
+from hhor.hand.model import HandLayer, load_hand_model
+
+ROOT = Path(__file__).resolve().parents[1]
+W, H = 640, 480
+K = default_intrinsics(W, H)
+N = 12
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_hand_model(None, "right")
+
+
+@pytest.fixture(scope="module")
+def truth(model):
+    """A known hand (θ near the mean pose, small β) seen by N cameras turning about it."""
+    rng = np.random.default_rng(1)
+    pose = model.hands_mean + rng.normal(0, 0.15, 45)
+    betas = rng.normal(0, 0.5, 10)
+    with torch.no_grad():
+        x = HandLayer(model).double()(torch.tensor(pose[None]), torch.tensor(betas[None])).keypoints[0].numpy()
+    angles = np.stack([np.linspace(0, 2.0, N), 0.3 * np.sin(np.linspace(0, 3, N)), np.linspace(-0.5, 0.5, N)], 1)
+    R = Rotation.from_rotvec(angles).as_matrix()
+    T = np.stack([0.02 * np.sin(np.arange(N)), -0.02 * np.ones(N), np.full(N, 0.45)], 1) - R @ x.mean(0)
+    uv = project(np.einsum("nij,kj->nki", R, x) + T[:, None], K)
+    return {"pose": pose, "betas": betas, "x": x, "R": R, "T": T, "uv": uv}
+
+
+def _rotation_error_deg(R1, R2):
+    return np.degrees(Rotation.from_matrix(np.einsum("nji,njk->nik", R1, R2)).magnitude())
+
+
+def test_config_sections_match_defaults():
+    config = load_config(ROOT / "config" / "config.yaml")
+    assert stage_config(config, "keypoints") == KeypointsConfig()
+    assert stage_config(config, "fit") == FitConfig()
+
+
+def test_groundtruth_detector_noise_and_outliers():
+    uv = np.random.default_rng(0).uniform(100, 300, (400, 21, 2))
+    kp = groundtruth_keypoints(uv, W, H, "right", noise_px=2.0, outlier_rate=0.1, seed=3)
+    err = np.linalg.norm(kp.keypoints - uv, axis=-1)
+    inlier = err < 15
+    assert abs((~inlier).mean() - 0.1) < 0.02  # outliers are far (uniform in the image) with high probability
+    assert abs((kp.keypoints - uv)[inlier].std() - 2.0) < 0.1
+    assert kp.detected.all() and (kp.confidence == 1).all()
+    assert (kp.keypoints >= 0).all() and (kp.keypoints[..., 0] <= W).all()
+    again = groundtruth_keypoints(uv, W, H, "right", 2.0, 0.1, seed=3)
+    np.testing.assert_array_equal(kp.keypoints, again.keypoints)
+
+
+def test_keypoints_file_round_trip_and_errors(tmp_path):
+    kp = groundtruth_keypoints(np.full((3, 21, 2), 50.0), W, H, "left")
+    kp.save(tmp_path / "kp.npz")
+    back = Keypoints.load(tmp_path / "kp.npz")
+    np.testing.assert_array_equal(back.keypoints, kp.keypoints)
+    assert back.side == "left" and back.width == W
+    with pytest.raises(ValueError, match=r"shape \(N, 21, 2\)"):
+        Keypoints(np.zeros((3, 20, 2)), np.ones((3, 21)), np.ones(3, bool), "x", "right", W, H)
+    np.savez(tmp_path / "bad.npz", keypoints=np.zeros((3, 21, 2)))
+    with pytest.raises(ValueError, match=r"bad\.npz lacks confidence"):
+        Keypoints.load(tmp_path / "bad.npz")
+
+
+def test_no_hand_error_names_the_count():
+    detected = np.zeros(60, bool)
+    detected[:3] = True
+    with pytest.raises(ValueError, match=r"hand found in 3 of 60 frames of results/x/frames; need at least 30"):
+        require_hand(detected, "results/x/frames", 0.5)
+    require_hand(np.ones(60, bool), "results/x/frames", 0.5)
+
+
+def test_pnp_init_recovers_exact_camera(truth):
+    for i in (0, N // 2, N - 1):
+        for palm_only in (True, False):
+            r, t = pnp_pose(truth["x"], truth["uv"][i], np.ones(21), K, palm_only=palm_only)
+            assert _rotation_error_deg(Rotation.from_rotvec(r).as_matrix()[None], truth["R"][i : i + 1])[0] < 0.01
+            np.testing.assert_allclose(t, truth["T"][i], atol=1e-5)
+
+
+def _keypoints(uv, detected=None):
+    n = len(uv)
+    detected = np.ones(n, bool) if detected is None else detected
+    uv = np.where(detected[:, None, None], uv, np.nan)
+    return Keypoints(uv, np.ones((n, 21)) * detected[:, None], detected, "groundtruth", "right", W, H)
+
+
+def test_fit_recovers_exact_data(model, truth):
+    fit = fit_sequence(_keypoints(truth["uv"]), model, K, FitConfig(iterations_all=150))
+    assert np.nanmedian(fit.reprojection_error) < 0.3
+    assert np.median(_rotation_error_deg(fit.R, truth["R"])) < 1.0
+    assert fit.energy["all_2"] < fit.energy["rt"] < fit.energy["init"]  # each stage lowers E
+
+
+def test_fit_is_robust_to_noise_and_outliers(model, truth):
+    kp = groundtruth_keypoints(truth["uv"], W, H, "right", noise_px=1.0, outlier_rate=0.1, seed=0)
+    fit = fit_sequence(kp, model, K, FitConfig(iterations_all=150))
+    err = np.linalg.norm(fit.keypoints_2d - truth["uv"], axis=-1)
+    assert np.median(err) < 2.0
+    assert np.median(_rotation_error_deg(fit.R, truth["R"])) < 3.0
+
+
+def test_staged_optimisation_lowers_energy(model, truth):
+    uv = truth["uv"] + np.random.default_rng(0).normal(0, 2, truth["uv"].shape)
+    rot0 = Rotation.from_matrix(truth["R"]).as_rotvec() + 0.05
+    energy = SequenceEnergy(HandLayer(model).double(), uv, np.ones((N, 21)), K, model.hands_mean, np.zeros(10), rot0, truth["T"] + 0.01, FitConfig())
+    e0 = energy()[1]["E"]
+    pose0 = energy.pose.detach().clone()
+    e1 = run_lbfgs(energy.camera_parameters(), energy, 20)
+    assert torch.equal(energy.pose.detach(), pose0)  # stage 1 leaves the hand alone
+    e2 = run_lbfgs(list(energy.parameters()), energy, 20)
+    assert e2 < e1 < e0
+
+
+def test_unobserved_frames_are_interpolated(model, truth):
+    R, T = truth["R"].copy(), truth["T"].copy()
+    observed = np.ones(N, bool)
+    observed[[0, 4, 5, N - 1]] = False
+    Ri, Ti = interpolate_cameras(np.where(observed[:, None, None], R, np.eye(3)), np.where(observed[:, None], T, 0), observed)
+    np.testing.assert_allclose(Ti[4], T[3] + (T[6] - T[3]) / 3, atol=1e-12)
+    np.testing.assert_allclose(Ti[0], T[1]) and np.testing.assert_allclose(Ti[-1], T[-2])
+    mid = Rotation.from_matrix(R[3]) * Rotation.from_rotvec((Rotation.from_matrix(R[3]).inv() * Rotation.from_matrix(R[6])).as_rotvec() / 3)
+    np.testing.assert_allclose(Ri[4], mid.as_matrix(), atol=1e-9)
+    # in the fit: unobserved frames still get a camera, flagged
+    fit = fit_sequence(_keypoints(truth["uv"], observed), model, K, FitConfig(iterations_all=60))
+    assert fit.observed.tolist() == observed.tolist() and np.isnan(fit.reprojection_error[~observed]).all()
+    assert np.isfinite(fit.R).all() and _rotation_error_deg(fit.R[4:6], truth["R"][4:6]).max() < 5
+
+
+def test_cameras_sphere_is_consistent(model, truth):
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    verts = np.asarray(model.v_template)
+    centre, radius = bounding_sphere(verts, 1.5)
+    assert np.isclose(radius, 1.5 * np.linalg.norm(verts - centre, axis=1).max())
+    cams = neus_cameras(K, w2c, centre, radius)
+    for i in (0, N - 1):
+        P = cams[f"world_mat_{i}"]
+        np.testing.assert_allclose(P[:3], K @ w2c[i, :3], atol=1e-12)
+        # NeuS's projection of the unit sphere's centre is the projection of the hand's bbox centre
+        uvw = P @ cams[f"scale_mat_{i}"] @ np.array([0, 0, 0, 1.0])
+        np.testing.assert_allclose(uvw[:2] / uvw[2], project(centre @ truth["R"][i].T + truth["T"][i], K), atol=1e-9)
+        surface = cams[f"scale_mat_{i}"] @ np.array([1.0, 0, 0, 1])
+        assert np.isclose(np.linalg.norm(surface[:3] - centre), radius)
+
+
+def test_camera_error_after_similarity(truth):
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    # the same cameras in a world moved by a similarity x' = s A x + b: R' = R Aᵀ, T' = s T - R Aᵀ b
+    s, A, b = 1.7, Rotation.from_rotvec([0.3, -1.0, 0.5]).as_matrix(), np.array([0.1, -0.2, 0.3])
+    moved = w2c.copy()
+    moved[:, :3, :3] = truth["R"] @ A.T
+    moved[:, :3, 3] = s * truth["T"] - np.einsum("nij,j->ni", truth["R"] @ A.T, b)
+    rot, trans, scale = camera_errors(moved, w2c)
+    assert rot.max() < 1e-6 and trans.max() < 1e-6 and np.isclose(scale, 1 / s)
+    # a known perturbation of one camera's rotation about its own centre: 2 degrees, no centre change
+    bent = w2c.copy()
+    dR = Rotation.from_rotvec([0, np.radians(2.0), 0]).as_matrix()
+    centre = -truth["R"][3].T @ truth["T"][3]
+    bent[3, :3, :3] = dR @ truth["R"][3]
+    bent[3, :3, 3] = -bent[3, :3, :3] @ centre
+    rot, trans, _ = camera_errors(bent, w2c)
+    assert abs(rot[3] - 2.0) < 1e-6 and np.delete(rot, 3).max() < 1e-6 and trans.max() < 1e-6
+
+
+def test_umeyama_against_independent_least_squares():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(20, 3))
+    A = Rotation.from_rotvec([0.2, 0.4, -0.1]).as_matrix()
+    dst = 0.8 * src @ A.T + [1, 2, 3] + rng.normal(0, 0.01, (20, 3))
+    s, A_hat, b = umeyama(src, dst)
+    # independent: minimise the same residual numerically from the answer's neighbourhood
+    from scipy.optimize import least_squares
+
+    def residual(p):
+        return (dst - (p[0] * src @ Rotation.from_rotvec(p[1:4]).as_matrix().T + p[4:])).ravel()
+
+    ref = least_squares(residual, np.r_[1.0, 0, 0, 0, 0, 0, 0]).x
+    assert np.isclose(s, ref[0], atol=1e-6)
+    np.testing.assert_allclose(A_hat, Rotation.from_rotvec(ref[1:4]).as_matrix(), atol=1e-6)
+    np.testing.assert_allclose(b, ref[4:], atol=1e-6)

@@ -1,0 +1,21 @@
+"""Snakemake adapter for rule fit_hand."""
+import sys
+from pathlib import Path
+
+sys.stderr = open(snakemake.log[0], "w")
+
+import torch
+
+from hhor.config import FitConfig, HandConfig, KeypointsConfig, section
+from hhor.hand.fit import fit_hand
+
+torch.set_num_threads(snakemake.threads)
+fit_hand(
+    snakemake.input.keypoints,
+    snakemake.input.frames,
+    Path(snakemake.output.fit).parent,
+    section(FitConfig, snakemake.params.fit, "fit"),
+    section(HandConfig, snakemake.params.hand, "hand"),
+    snakemake.params.capture_dir,
+    section(KeypointsConfig, snakemake.params.keypoints, "keypoints").min_detected_fraction,
+)
