@@ -73,3 +73,28 @@ masks:
   colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
   forearm_margin: 1.25      # forearm proxy radius / wrist radius
   forearm_length_m: 0.35
+
+neus:
+  backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
+  cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
+  semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
+  iterations: 2000
+  batch_rays: 512
+  n_samples: 32         # stratified samples per ray (paper 64)
+  n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
+  up_sample_steps: 2    # paper 4
+  lr: 1.0e-3            # network weights (paper 5e-4)
+  grid_lr: 1.0e-2       # grid features
+  pose_lr: 1.0e-3       # per-frame se(3) corrections
+  warmup: 0.05          # fraction of iterations (paper 5k of 100k)
+  cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
+  weight_mask: 5.0
+  weight_eikonal: 0.1
+  weight_semantic: 0.1
+  weight_deformation: 10.0
+  holdout_every: 10     # frames i % 10 == 5 are never trained on
+  checkpoint_every: 500
+  render_scale: 0.25    # held-out render resolution
+  mesh_resolution: 192
+  device: auto          # auto: CUDA if available, else CPU
+  seed: 0

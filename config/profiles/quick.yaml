@@ -1,3 +1,10 @@
 # Smallest budget: tests and CI. Short clips, same resolution.
 synthesize:
   duration_s: 4.0
+neus:
+  iterations: 100
+  batch_rays: 128
+  n_samples: 16
+  n_importance: 16
+  up_sample_steps: 1
+  mesh_resolution: 64

@@ -86,3 +86,30 @@ properties:
       colour_weight: {type: number, minimum: 0}
       forearm_margin: {type: number, exclusiveMinimum: 0}
       forearm_length_m: {type: number, exclusiveMinimum: 0}
+  neus:
+    type: object
+    additionalProperties: false
+    properties:
+      backend: {enum: [grid, mlp]}
+      cameras: {enum: [groundtruth, tracked]}
+      semantics: {enum: [groundtruth, masks]}
+      iterations: {type: integer, minimum: 1}
+      batch_rays: {type: integer, minimum: 1}
+      n_samples: {type: integer, minimum: 2}
+      n_importance: {type: integer, minimum: 0}
+      up_sample_steps: {type: integer, minimum: 0}
+      lr: {type: number, exclusiveMinimum: 0}
+      grid_lr: {type: number, exclusiveMinimum: 0}
+      pose_lr: {type: number, minimum: 0}
+      warmup: {type: number, minimum: 0, maximum: 1}
+      cos_anneal: {type: number, minimum: 0, maximum: 1}
+      weight_mask: {type: number, minimum: 0}
+      weight_eikonal: {type: number, minimum: 0}
+      weight_semantic: {type: number, minimum: 0}
+      weight_deformation: {type: number, minimum: 0}
+      holdout_every: {type: integer, minimum: 0}
+      checkpoint_every: {type: integer, minimum: 1}
+      render_scale: {type: number, exclusiveMinimum: 0, maximum: 1}
+      mesh_resolution: {type: integer, minimum: 16}
+      device: {enum: [auto, cpu, cuda]}
+      seed: {type: integer}

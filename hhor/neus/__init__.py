@@ -1,0 +1,3 @@
+"""Dense reconstruction: NeuS (SDF + colour + semantics) with pose refinement, a deformation field and
+semantics-guided ray sampling. Fields / samplers / renderer / losses are separate modules; the trainer ties them.
+"""

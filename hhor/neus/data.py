@@ -1,0 +1,141 @@
+"""Training data of the NeuS stage: frames, cameras and semantic maps, normalised to the bounding sphere.
+
+Inputs (per object):
+
+* ``frames_dir`` — :func:`hhor.frames.extract_frames` output (``images/``, ``frames.json``);
+* ``cameras.npz`` — ``K`` (3, 3), ``w2c`` (N, 4, 4) per extracted frame, world = hand-canonical frame, metres;
+* ``cameras_sphere.npz`` — NeuS layout: ``world_mat_i = K₄·w2c_i`` and ``scale_mat_i`` (the bounding sphere:
+  ``x_world = scale_mat · x_normalised``, the unit sphere enclosing hand and object);
+* semantics — either a capture's GT ``gt/semantic.npz`` (labels (T, H, W) of the 30 fps video, indexed with
+  ``frames.json`` ``source_indices``; forearm 3 -> background) or a directory of PNGs ``000000.png …`` with
+  values 0 background, 1 hand, 2 object.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from hhor.frames import load_frames
+from hhor.video import read_image
+
+
+@dataclass
+class Scene:
+    """Frames and cameras in the normalised frame (bounding sphere = unit sphere).
+
+    Attributes:
+        images: (N, H, W, 3) uint8. labels: (N, H, W) uint8, 0 bg / 1 hand / 2 object.
+        K: (3, 3) float32. c2w: (N, 4, 4) float32, normalised frame. scale_mat: (4, 4) float64, normalised -> world.
+        train_ids, holdout_ids: frame indices; every ``holdout_every``-th frame is held out.
+    """
+
+    images: torch.Tensor
+    labels: torch.Tensor
+    K: torch.Tensor
+    c2w: torch.Tensor
+    scale_mat: np.ndarray
+    train_ids: np.ndarray
+    holdout_ids: np.ndarray
+
+    @property
+    def hw(self) -> tuple[int, int]:
+        return int(self.images.shape[1]), int(self.images.shape[2])
+
+
+def sphere_from_points(points: np.ndarray, margin: float = 1.1) -> np.ndarray:
+    """``scale_mat`` (4, 4) of the sphere centred on the bbox centre of ``points`` (P, 3) with radius
+    ``margin · max_p ‖p − c‖`` (the Euclidean norm — not the released code's ``|Σ(x − o)|``)."""
+    centre = (points.min(0) + points.max(0)) / 2
+    radius = margin * np.linalg.norm(points - centre, axis=1).max()
+    S = np.diag([radius, radius, radius, 1.0])
+    S[:3, 3] = centre
+    return S
+
+
+def write_cameras(out_dir: str | Path, K: np.ndarray, w2c: np.ndarray, scale_mat: np.ndarray) -> None:
+    """Write ``cameras.npz`` and ``cameras_sphere.npz`` (layouts in the module docstring) into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    np.savez(out_dir / "cameras.npz", K=K, w2c=w2c)
+    K4 = np.eye(4)
+    K4[:3, :3] = K
+    sphere = {}
+    for i, T in enumerate(w2c):
+        sphere[f"world_mat_{i}"] = K4 @ T
+        sphere[f"scale_mat_{i}"] = scale_mat
+    np.savez(out_dir / "cameras_sphere.npz", **sphere)
+
+
+def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, out_dir: str | Path, margin: float = 1.15) -> None:
+    """Cameras of a synthetic capture's extracted frames from its GT, in the tracking stage's format.
+
+    The bounding sphere encloses the GT hand keypoints and the GT object mesh (hand-canonical frame) × ``margin``.
+    """
+    capture_dir = Path(capture_dir)
+    gt_path = capture_dir / "gt" / "capture.npz"
+    if not gt_path.is_file():
+        raise FileNotFoundError(f"{gt_path} does not exist: neus.cameras 'groundtruth' needs a synthetic capture")
+    gt = np.load(gt_path)
+    idx = np.asarray(json.loads((Path(frames_dir) / "frames.json").read_text())["source_indices"])
+    w2c = gt["w2c"][idx]
+    c2w = np.linalg.inv(gt["w2c"])
+    keypoints = np.einsum("tij,tkj->tki", c2w[:, :3, :3], gt["keypoints_3d"]) + c2w[:, None, :3, 3]
+    mesh = trimesh.load(capture_dir / "gt_mesh.ply", process=False)
+    scale_mat = sphere_from_points(np.concatenate([keypoints.reshape(-1, 3), np.asarray(mesh.vertices)]), margin)
+    write_cameras(out_dir, gt["K"], w2c, scale_mat)
+
+
+def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> np.ndarray:
+    """(N, H, W) uint8 labels 0/1/2 from a GT ``semantic.npz`` or a directory of PNG label maps."""
+    source = Path(source)
+    if source.suffix == ".npz":
+        if not source.is_file():
+            raise FileNotFoundError(f"semantic maps {source} do not exist")
+        labels = np.load(source)["labels"][np.asarray(frames_meta["source_indices"])]
+        labels = np.where(labels == 3, 0, labels).astype(np.uint8)  # forearm is background for the object
+    else:
+        files = [source / f"{i:06d}.png" for i in range(n_frames)]
+        missing = [str(f) for f in files if not f.is_file()]
+        if missing:
+            raise FileNotFoundError(f"semantic map {missing[0]} does not exist ({len(missing)} of {n_frames} missing)")
+        labels = np.stack([read_image(f)[..., 0] if read_image(f).ndim == 3 else read_image(f) for f in files]).astype(np.uint8)
+    if labels.shape != (n_frames, *hw):
+        raise ValueError(f"semantic maps {source} have shape {labels.shape}, expected {(n_frames, *hw)}")
+    if labels.max() > 2:
+        raise ValueError(f"semantic maps {source} hold label {labels.max()}; expected 0 bg, 1 hand, 2 object")
+    return labels
+
+
+def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str | Path, holdout_every: int = 10) -> Scene:
+    """Read frames, ``cameras.npz`` + ``cameras_sphere.npz`` from ``cameras_dir`` and semantic maps (see module doc)."""
+    images, _, meta = load_frames(frames_dir)
+    cameras_dir = Path(cameras_dir)
+    for name in ("cameras.npz", "cameras_sphere.npz"):
+        if not (cameras_dir / name).is_file():
+            raise FileNotFoundError(f"{cameras_dir / name} does not exist")
+    cams = np.load(cameras_dir / "cameras.npz")
+    K, w2c = cams["K"], cams["w2c"]
+    n = len(images)
+    if w2c.shape != (n, 4, 4) or K.shape != (3, 3):
+        raise ValueError(f"{cameras_dir / 'cameras.npz'}: K {K.shape}, w2c {w2c.shape}; expected (3, 3), ({n}, 4, 4) for {frames_dir}")
+    scale_mat = np.load(cameras_dir / "cameras_sphere.npz")["scale_mat_0"]
+    labels = load_semantics(semantics, meta, n, images.shape[1:3])
+    c2w = np.linalg.inv(w2c)
+    c2w[:, :3, 3] = (c2w[:, :3, 3] - scale_mat[:3, 3]) / scale_mat[0, 0]
+    ids = np.arange(n)
+    holdout = ids % holdout_every == holdout_every // 2 if holdout_every > 0 else np.zeros(n, bool)
+    return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
+                 torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout], ids[holdout])
+
+
+def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rays through pixel centres ``(u + ½, v + ½)``: origins and unit directions (R, 3); ``c2w`` (R, 4, 4)."""
+    d_cam = torch.stack([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], torch.ones_like(u, dtype=torch.float32)], -1)
+    d = (c2w[:, :3, :3] @ d_cam[..., None])[..., 0]
+    return c2w[:, :3, 3], d / d.norm(dim=-1, keepdim=True)

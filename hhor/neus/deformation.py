@@ -1,0 +1,53 @@
+"""Deformation field (Nerfies-style SE(3) field): a per-frame latent code ``e_t`` and a point ``p`` give a twist
+``ξ = W(PE(p), e_t)``; the point is warped into the canonical frame as ``p' = exp(ξ)·p``. Models the small
+hand–object slip. Regulariser: ``L_d = mean(ρ·|div(p' − p)|²)`` with a Hutchinson estimate of the divergence.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from hhor.neus.encodings import FrequencyEncoding
+from hhor.neus.poses import se3_exp
+
+
+class DeformationField(nn.Module):
+    """SE(3) warp field: ``forward(x (P, 3), frame_ids (P,)) -> x' (P, 3)``; the identity at init."""
+
+    def __init__(self, n_frames: int, latent_dim: int = 10, hidden: int = 128, n_layers: int = 6, multires: int = 6):
+        super().__init__()
+        self.latents = nn.Embedding(n_frames, latent_dim)
+        nn.init.normal_(self.latents.weight, std=0.01)
+        self.encoding = FrequencyEncoding(3, multires)
+        layers: list[nn.Module] = []
+        d = self.encoding.out_dim + latent_dim
+        for _ in range(n_layers):
+            layers += [nn.Linear(d, hidden), nn.ReLU()]
+            d = hidden
+        out = nn.Linear(d, 6)
+        nn.init.uniform_(out.weight, -1e-4, 1e-4)
+        nn.init.zeros_(out.bias)
+        self.net = nn.Sequential(*layers, out)
+
+    def latent(self, frame_ids: torch.Tensor | None, n: int) -> torch.Tensor:
+        """Codes of ``frame_ids`` (P,); None: the mean code (frames never trained on, e.g. held-out)."""
+        if frame_ids is None:
+            return self.latents.weight.mean(0, keepdim=True).expand(n, -1)
+        return self.latents(frame_ids)
+
+    def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
+        xi = self.net(torch.cat([self.encoding(x), self.latent(frame_ids, x.shape[0])], -1))
+        T = se3_exp(xi)
+        return (T[:, :3, :3] @ x[..., None])[..., 0] + T[:, :3, 3]
+
+
+def hutchinson_divergence(displacement, x: torch.Tensor, step: float = 1e-3) -> torch.Tensor:
+    """Divergence of a displacement field ``u`` (P, 3) -> (P, 3) at ``x`` (P, 3), one-probe Hutchinson estimate.
+
+    ``div u = tr(∂u/∂x) ≈ εᵀ (∂u/∂x) ε``, ε Rademacher, with the directional derivative by central differences
+    ``(u(x + hε) − u(x − hε)) / 2h``. Returns (P,).
+    """
+    eps = torch.randint(0, 2, x.shape, device=x.device).to(x.dtype) * 2 - 1
+    du = (displacement(x + step * eps) - displacement(x - step * eps)) / (2 * step)
+    return (du * eps).sum(-1)

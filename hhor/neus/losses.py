@@ -1,0 +1,34 @@
+"""Training losses of HHOR's NeuS: ``L = L_c + λ_m L_mask + λ_e L_eik + λ_s L_sem + λ_d L_d``
+(paper weights λ = 5.0, 0.1, 0.1, 10.0)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def masked_l1(rgb: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``Σ_r m_r |c_r − ĉ_r|₁ / (3 Σ_r m_r)`` over rays (R, 3) with foreground mask (R, 1)."""
+    return ((rgb - target).abs() * mask).sum() / (3.0 * mask.sum().clamp(min=1.0))
+
+
+def mask_bce(opacity: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy between rendered opacity (R, 1) and the foreground mask (R, 1)."""
+    return F.binary_cross_entropy(opacity.clamp(1e-3, 1.0 - 1e-3), mask)
+
+
+def eikonal(gradients: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+    """``mean((|∇f| − 1)²)`` over samples inside the bounding sphere; gradients (R, n, 3), inside (R, n)."""
+    err = (gradients.norm(dim=-1) - 1.0) ** 2
+    return (err * inside).sum() / inside.sum().clamp(min=1.0)
+
+
+def semantic_focal(logits: torch.Tensor, labels: torch.Tensor, gamma: float = 1.0) -> torch.Tensor:
+    """Focal loss ``mean(−(1 − p_y)^γ log p_y)`` of rendered logits (R, C) against labels (R,) (γ = 1 as released)."""
+    logp = F.log_softmax(logits, -1).gather(1, labels[:, None].long())[:, 0]
+    return (-(1.0 - logp.exp()) ** gamma * logp).mean()
+
+
+def divergence_loss(divergence: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``L_d = mean(ρ·|div(p' − p)|²)``, ρ the (detached) rendering weight of each point; both (D,)."""
+    return (weights * divergence**2).mean()

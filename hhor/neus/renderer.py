@@ -1,0 +1,116 @@
+"""NeuS volume rendering: unbiased, occlusion-aware weights from an SDF (Wang et al. 2021, eq. 13).
+
+With ``Φ_s(f) = sigmoid(s·f)`` and section ends ``p_i, p_{i+1}``:
+``α_i = max((Φ_s(f(p_i)) − Φ_s(f(p_{i+1}))) / Φ_s(f(p_i)), 0)``, ``T_i = Π_{j<i}(1 − α_j)``, ``w_i = T_i α_i``.
+Section-end SDFs are estimated from the mid-point SDF and the slope ``cos = ∇f·d`` (annealed from
+``−(cos/2 + 1/2)`` to ``−|cos|``): ``f(p_i) ≈ f(mid) − cos·δ/2``, ``f(p_{i+1}) ≈ f(mid) + cos·δ/2``.
+Colour and semantic logits are composited with the same weights.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from hhor.neus.deformation import DeformationField, hutchinson_divergence
+from hhor.neus.fields import Field, sdf_with_gradient
+from hhor.neus.sampler import hierarchical_samples, near_far_sphere, transmittance
+
+BACKGROUND_LOGITS = (10.0, 0.0, 0.0)  # semantic "colour" of empty space: background
+
+
+def neus_alpha(sdf: torch.Tensor, cos: torch.Tensor, dists: torch.Tensor, inv_s: torch.Tensor | float, cos_anneal_ratio: float = 1.0) -> torch.Tensor:
+    """Discrete NeuS opacity of each section from its mid-point SDF (R, n), ``cos = ∇f·d`` (R, n), length (R, n).
+
+    Returns α (R, n) in [0, 1].
+    """
+    iter_cos = -(F.relu(-cos * 0.5 + 0.5) * (1.0 - cos_anneal_ratio) + F.relu(-cos) * cos_anneal_ratio)
+    prev_cdf = torch.sigmoid((sdf - iter_cos * dists * 0.5) * inv_s)
+    next_cdf = torch.sigmoid((sdf + iter_cos * dists * 0.5) * inv_s)
+    return ((prev_cdf - next_cdf + 1e-5) / (prev_cdf + 1e-5)).clamp(0.0, 1.0)
+
+
+def volume_weights(alpha: torch.Tensor) -> torch.Tensor:
+    """``w_i = α_i Π_{j<i}(1 − α_j)`` (R, n) -> (R, n)."""
+    return alpha * transmittance(alpha)
+
+
+class NeuSRenderer(nn.Module):
+    """The scene model: field + learnable sharpness ``s = exp(10·v)`` + per-frame appearance codes
+    (+ optional deformation field), and the rendering of ray batches through it.
+
+    Args:
+        field: a :class:`~hhor.neus.fields.Field`.
+        n_frames: number of frames (appearance / deformation codes).
+        deformation: optional :class:`~hhor.neus.deformation.DeformationField`.
+        variance_init: initial ``v`` (NeuS: 0.3, i.e. s = 20).
+    """
+
+    def __init__(self, field: Field, n_frames: int, deformation: DeformationField | None = None, variance_init: float = 0.3,
+                 n_samples: int = 64, n_importance: int = 64, up_sample_steps: int = 4):
+        super().__init__()
+        self.field, self.deformation = field, deformation
+        self.variance = nn.Parameter(torch.tensor(variance_init))
+        self.appearance = nn.Embedding(n_frames, field.appearance_dim)
+        nn.init.zeros_(self.appearance.weight)
+        self.n_samples, self.n_importance, self.up_sample_steps = n_samples, n_importance, up_sample_steps
+        self.register_buffer("background_logits", torch.tensor(BACKGROUND_LOGITS), persistent=False)
+
+    def inv_s(self) -> torch.Tensor:
+        return torch.exp(self.variance * 10.0).clamp(1e-6, 1e6)
+
+    def warp(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
+        """Observation-frame points (P, 3) -> canonical (identity without a deformation field)."""
+        return x if self.deformation is None else self.deformation(x, frame_ids)
+
+    def forward(self, rays_o: torch.Tensor, rays_d: torch.Tensor, frame_ids: torch.Tensor | None, cos_anneal_ratio: float = 1.0,
+                perturb: bool = True, divergence_points: int = 0) -> dict[str, torch.Tensor]:
+        """Render rays (R, 3) of frames ``frame_ids`` (R,) (None: mean codes, for frames never trained on).
+
+        Returns a dict: ``rgb`` (R, 3), ``opacity`` (R, 1), ``depth`` (R, 1), ``semantic`` logits (R, 3),
+        ``normal`` (R, 3), ``gradients`` (R, n, 3) and ``inside`` (R, n) for the eikonal term, ``weights`` (R, n),
+        and ``divergence`` (D,) with ``divergence_weights`` (D,) when a deformation field is present and
+        ``divergence_points`` > 0.
+        """
+        R = rays_o.shape[0]
+        near, far = near_far_sphere(rays_o, rays_d)
+        point_ids = None if frame_ids is None else frame_ids[:, None]
+        ids_for = lambda n: None if point_ids is None else point_ids.expand(-1, n).reshape(-1)
+        sdf_only = lambda x, n: self.field.geometry(self.warp(x, ids_for(n)))[0]
+        n_total = self.n_samples + self.n_importance
+        z = hierarchical_samples(rays_o, rays_d, near, far, lambda x: sdf_only(x, x.shape[0] // R), self.n_samples,
+                                 self.n_importance, self.up_sample_steps, perturb)
+        dists = torch.cat([z[:, 1:] - z[:, :-1], ((far - near) / self.n_samples).expand(R, 1)], -1)
+        mid = z + dists * 0.5
+        pts = (rays_o[:, None] + rays_d[:, None] * mid[..., None]).reshape(-1, 3)
+        pids = ids_for(n_total)
+        canonical = self.warp(pts, pids)
+        # ∇f is taken in the canonical frame: the warp is near-rigid (mm / degree slip), so its Jacobian is left out
+        sdf, feature, grad = sdf_with_gradient(self.field.geometry, canonical, self.field.gradient_mode, self.field.fd_step(),
+                                               create_graph=self.training)
+        dirs = rays_d[:, None].expand(-1, n_total, -1).reshape(-1, 3)
+        normal = F.normalize(grad, dim=-1)
+        code = self.appearance.weight.mean(0, keepdim=True).expand(pts.shape[0], -1) if pids is None else self.appearance(pids)
+        rgb = self.field.color(canonical, normal, dirs, feature, code).reshape(R, n_total, 3)
+        logits = self.field.semantic(feature).reshape(R, n_total, 3)
+        cos = (dirs * grad).sum(-1).reshape(R, n_total)
+        alpha = neus_alpha(sdf.reshape(R, n_total), cos, dists, self.inv_s(), cos_anneal_ratio)
+        weights = volume_weights(alpha)
+        opacity = weights.sum(-1, keepdim=True)
+        out = {
+            "rgb": (weights[..., None] * rgb).sum(1),
+            "opacity": opacity,
+            "depth": (weights * mid).sum(-1, keepdim=True),
+            "semantic": (weights[..., None] * logits).sum(1) + (1.0 - opacity) * self.background_logits,
+            "normal": (weights[..., None] * normal.reshape(R, n_total, 3)).sum(1),
+            "gradients": grad.reshape(R, n_total, 3),
+            "inside": (pts.reshape(R, n_total, 3).norm(dim=-1) < 1.0).float(),
+            "weights": weights,
+        }
+        if self.deformation is not None and divergence_points > 0 and pids is not None:
+            pick = torch.randint(pts.shape[0], (min(divergence_points, pts.shape[0]),), device=pts.device)
+            x, ids = pts[pick].detach(), pids[pick]
+            out["divergence"] = hutchinson_divergence(lambda p: self.deformation(p, ids) - p, x)
+            out["divergence_weights"] = weights.reshape(-1)[pick].detach()
+        return out

@@ -1,0 +1,151 @@
+"""Samplers: points along rays (bounding-sphere near/far, stratified, NeuS hierarchical up-sampling) and pixels
+(class-stratified, semantics-guided ray batches).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def near_far_sphere(rays_o: torch.Tensor, rays_d: torch.Tensor, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ray/sphere (centre 0) intersection: ``t = m ± sqrt(r² − |o + m d|²)``, ``m = −o·d`` (unit ``d``).
+
+    Rays that miss get ``near = far = m`` (an empty segment: zero opacity). Shapes: (R, 3) -> (R, 1), (R, 1).
+    """
+    mid = -(rays_o * rays_d).sum(-1, keepdim=True)
+    closest = rays_o + mid * rays_d
+    half = torch.sqrt(torch.clamp(radius**2 - (closest * closest).sum(-1, keepdim=True), min=0.0))
+    near = torch.clamp(mid - half, min=0.0)
+    return near, torch.maximum(mid + half, near)
+
+
+def stratified_samples(near: torch.Tensor, far: torch.Tensor, n: int, perturb: bool) -> torch.Tensor:
+    """``n`` depths per ray in [near, far]: bin starts ``near + (far − near)·(i + u)/n``, ``u`` ~ U(0,1) or 0.
+
+    Shapes: near/far (R, 1) -> (R, n).
+    """
+    t = torch.arange(n, device=near.device, dtype=near.dtype) / n
+    if perturb:
+        t = t + torch.rand(near.shape[0], n, device=near.device) / n
+    return near + (far - near) * t
+
+
+def sample_pdf(bins: torch.Tensor, weights: torch.Tensor, n: int, deterministic: bool = True) -> torch.Tensor:
+    """Inverse-CDF sampling of the piecewise-constant pdf ``weights`` (R, B−1) over ``bins`` (R, B) -> (R, n)."""
+    weights = weights + 1e-5
+    pdf = weights / weights.sum(-1, keepdim=True)
+    cdf = torch.cat([torch.zeros_like(pdf[:, :1]), torch.cumsum(pdf, -1)], -1)
+    if deterministic:
+        u = torch.linspace(0.5 / n, 1.0 - 0.5 / n, n, device=bins.device).expand(bins.shape[0], n).contiguous()
+    else:
+        u = torch.rand(bins.shape[0], n, device=bins.device)
+    idx = torch.searchsorted(cdf, u, right=True)
+    below = torch.clamp(idx - 1, min=0)
+    above = torch.clamp(idx, max=cdf.shape[-1] - 1)
+    cdf_b, cdf_a = torch.gather(cdf, 1, below), torch.gather(cdf, 1, above)
+    bin_b, bin_a = torch.gather(bins, 1, below), torch.gather(bins, 1, above)
+    denom = torch.where(cdf_a - cdf_b < 1e-5, torch.ones_like(cdf_a), cdf_a - cdf_b)
+    return bin_b + (u - cdf_b) / denom * (bin_a - bin_b)
+
+
+def upsample_weights(rays_o, rays_d, z: torch.Tensor, sdf: torch.Tensor, inv_s: float) -> torch.Tensor:
+    """NeuS's up-sampling weights of the sections between consecutive samples (R, n) -> (R, n − 1).
+
+    Section SDFs at the ends are re-estimated from the mid-point SDF and a slope
+    ``cos = min(Δf/Δt of this section, of the previous one)``, clamped to [−10³, 0] (only entering surfaces);
+    then ``α = (Φ_s(f_prev) − Φ_s(f_next)) / Φ_s(f_prev)`` and ``w_i = α_i Π_{j<i}(1 − α_j)``. Samples outside the
+    unit sphere do not count.
+    """
+    pts = rays_o[:, None] + rays_d[:, None] * z[..., None]
+    inside = (pts.norm(dim=-1) < 1.0).float()
+    inside = inside[:, :-1] * inside[:, 1:]
+    prev_sdf, next_sdf = sdf[:, :-1], sdf[:, 1:]
+    prev_z, next_z = z[:, :-1], z[:, 1:]
+    mid_sdf = (prev_sdf + next_sdf) * 0.5
+    cos = (next_sdf - prev_sdf) / (next_z - prev_z + 1e-5)
+    prev_cos = torch.cat([torch.zeros_like(cos[:, :1]), cos[:, :-1]], -1)
+    cos = torch.clamp(torch.minimum(prev_cos, cos), -1e3, 0.0) * inside
+    dist = next_z - prev_z
+    prev_cdf = torch.sigmoid((mid_sdf - cos * dist * 0.5) * inv_s)
+    next_cdf = torch.sigmoid((mid_sdf + cos * dist * 0.5) * inv_s)
+    alpha = (prev_cdf - next_cdf + 1e-5) / (prev_cdf + 1e-5)
+    return alpha * transmittance(alpha)
+
+
+def transmittance(alpha: torch.Tensor) -> torch.Tensor:
+    """Exclusive transmittance ``T_i = Π_{j<i} (1 − α_j)`` (R, n) -> (R, n)."""
+    ones = torch.ones_like(alpha[:, :1])
+    return torch.cumprod(torch.cat([ones, 1.0 - alpha + 1e-7], -1), -1)[:, :-1]
+
+
+@torch.no_grad()
+def hierarchical_samples(rays_o, rays_d, near, far, sdf_fn, n_samples: int, n_importance: int, up_sample_steps: int,
+                         perturb: bool) -> torch.Tensor:
+    """NeuS hierarchical sampling: ``n_samples`` stratified depths, then ``up_sample_steps`` rounds each adding
+    ``n_importance / steps`` depths drawn from :func:`upsample_weights` with ``inv_s = 64·2^i``.
+
+    ``sdf_fn`` maps points (P, 3) -> (P, 1). Returns sorted depths (R, n_samples + n_importance).
+    """
+    z = stratified_samples(near, far, n_samples, perturb)
+    if n_importance == 0 or up_sample_steps == 0:
+        return z
+    R = z.shape[0]
+    sdf = sdf_fn((rays_o[:, None] + rays_d[:, None] * z[..., None]).reshape(-1, 3)).reshape(R, -1)
+    per_step = n_importance // up_sample_steps
+    for step in range(up_sample_steps):
+        weights = upsample_weights(rays_o, rays_d, z, sdf, 64.0 * 2**step)
+        new_z = sample_pdf(z, weights, per_step, deterministic=True)
+        new_sdf = sdf_fn((rays_o[:, None] + rays_d[:, None] * new_z[..., None]).reshape(-1, 3)).reshape(R, -1)
+        z, order = torch.sort(torch.cat([z, new_z], -1), -1)
+        sdf = torch.gather(torch.cat([sdf, new_sdf], -1), 1, order)
+    return z
+
+
+class GuidedRaySampler:
+    """Class-stratified pixel batches with fractions moving linearly over training (HHOR's guided sampling).
+
+    Fractions of (background, hand, object) go from ``start`` to ``end`` as ``step / total_steps`` goes 0 -> 1.
+    ``start = end = None`` draws pixels uniformly instead. A class with no pixels gives its share to the others.
+    The step counter and random state are in :meth:`state_dict`, so the schedule survives a resume.
+
+    Args:
+        labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
+    """
+
+    def __init__(self, labels: np.ndarray, total_steps: int, start=(0.35, 0.35, 0.30), end=(0.10, 0.10, 0.80), seed: int = 0):
+        flat = np.asarray(labels).reshape(-1)
+        self.n_pixels = flat.size
+        self.by_class = [torch.from_numpy(np.flatnonzero(flat == c).astype(np.int64)) for c in range(3)]
+        self.total_steps = max(int(total_steps), 1)
+        self.start = None if start is None else np.asarray(start, float)
+        self.end = None if end is None else np.asarray(end, float)
+        self.step = 0
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def fractions(self, step: int | None = None) -> np.ndarray:
+        """(3,) class fractions at ``step`` (default: the current one)."""
+        if self.start is None:
+            return np.array([len(c) for c in self.by_class], float) / self.n_pixels
+        p = min((self.step if step is None else step) / self.total_steps, 1.0)
+        f = (1 - p) * self.start + p * self.end
+        f = f * np.array([len(c) > 0 for c in self.by_class])
+        return f / f.sum()
+
+    def sample(self, n: int) -> torch.Tensor:
+        """(n,) flat pixel indices into the (N, H, W) label volume; advances the schedule by one step."""
+        if self.start is None:
+            idx = torch.randint(self.n_pixels, (n,), generator=self.generator)
+        else:
+            counts = np.floor(self.fractions() * n).astype(int)
+            counts[int(np.argmax(self.fractions()))] += n - counts.sum()
+            idx = torch.cat([c[torch.randint(len(c), (k,), generator=self.generator)] for c, k in zip(self.by_class, counts) if k > 0])
+        self.step += 1
+        return idx
+
+    def state_dict(self) -> dict:
+        return {"step": self.step, "rng": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.step = int(state["step"])
+        self.generator.set_state(state["rng"])

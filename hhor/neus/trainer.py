@@ -1,0 +1,271 @@
+"""NeuS training loop: variants, optimiser and schedules, checkpoint/resume, held-out renders.
+
+Variants (paper ablation): ``vanilla`` NeuS on the given cameras; ``camera`` + per-frame pose refinement (BARF
+annealing); ``deformation`` + deformation field; ``ours`` + both and semantics-guided ray sampling. The semantic
+head is trained in every variant (the mesh split needs it); only ``ours`` guides the ray sampling with it.
+
+Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
+``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
+(refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the input), ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from hhor.config import NeusConfig
+from hhor.neus import losses
+from hhor.neus.data import Scene, load_scene, pixel_rays
+from hhor.neus.deformation import DeformationField
+from hhor.neus.fields import make_field
+from hhor.neus.poses import PoseRefinement
+from hhor.neus.renderer import NeuSRenderer
+from hhor.neus.sampler import GuidedRaySampler
+from hhor.video import write_image
+from hhor.viz import image_grid
+
+
+@dataclass(frozen=True)
+class Variant:
+    pose_refinement: bool
+    deformation: bool
+    guided_sampling: bool
+
+
+VARIANTS = {
+    "vanilla": Variant(False, False, False),
+    "camera": Variant(True, False, False),
+    "deformation": Variant(True, True, False),
+    "ours": Variant(True, True, True),
+}
+
+
+def pick_device(name: str) -> torch.device:
+    """``auto``: CUDA when available, else CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("neus.device is 'cuda' but no CUDA device is available")
+    return torch.device(name)
+
+
+def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Peak signal-to-noise ratio of images in [0, 1]."""
+    return float(-10.0 * torch.log10(((a - b) ** 2).mean().clamp(min=1e-10)))
+
+
+class Trainer:
+    """Fits a :class:`NeuSRenderer` (+ pose refinement) to a :class:`Scene`."""
+
+    def __init__(self, scene: Scene, cfg: NeusConfig, variant: str, out_dir: str | Path):
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown NeuS variant {variant!r}; known: {', '.join(VARIANTS)}")
+        torch.manual_seed(cfg.seed)
+        self.scene, self.cfg, self.variant_name, self.variant = scene, cfg, variant, VARIANTS[variant]
+        self.out_dir = Path(out_dir)
+        self.device = pick_device(cfg.device)
+        n = len(scene.images)
+        field = make_field(cfg.backend)
+        deformation = DeformationField(n) if self.variant.deformation else None
+        self.model = NeuSRenderer(field, n, deformation, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
+                                  up_sample_steps=cfg.up_sample_steps).to(self.device)
+        self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
+        grid_params = [p for name, p in self.model.named_parameters() if ".grids." in name]
+        grid_ids = {id(p) for p in grid_params}
+        groups = [{"params": [p for p in self.model.parameters() if id(p) not in grid_ids], "lr": cfg.lr, "name": "net"}]
+        if grid_params:
+            groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid"})
+        if self.poses is not None:
+            groups.append({"params": list(self.poses.parameters()), "lr": cfg.pose_lr, "name": "pose"})
+        self.optimizer = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+        self.base_lrs = [g["lr"] for g in groups]
+        train_labels = scene.labels[scene.train_ids].numpy()
+        start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
+        self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, **start_end)
+        self.iteration = 0
+        self.c2w = scene.c2w.to(self.device)
+        self.K = scene.K.to(self.device)
+
+    # ----------------------------------------------------------------- schedules
+    def progress(self) -> float:
+        return self.iteration / max(self.cfg.iterations, 1)
+
+    def _set_schedules(self) -> float:
+        """Learning-rate warm-up + cosine decay; coarse-to-fine annealing; returns the cos-anneal ratio."""
+        p, warm = self.progress(), self.cfg.warmup
+        factor = p / warm if p < warm else 0.5 * (1 + math.cos(math.pi * (p - warm) / (1 - warm))) * 0.95 + 0.05
+        for group, lr in zip(self.optimizer.param_groups, self.base_lrs):
+            group["lr"] = lr * factor
+        # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
+        self.model.field.set_progress(p if self.poses is not None else None)
+        return min(1.0, p / self.cfg.cos_anneal) if self.cfg.cos_anneal > 0 else 1.0
+
+    # ----------------------------------------------------------------- rays
+    def cameras(self, frame_ids: torch.Tensor) -> torch.Tensor:
+        c2w = self.c2w[frame_ids]
+        return c2w if self.poses is None else self.poses(frame_ids, c2w)
+
+    def _batch(self):
+        H, W = self.scene.hw
+        flat = self.sampler.sample(self.cfg.batch_rays)
+        local, pix = flat // (H * W), flat % (H * W)
+        frame = torch.from_numpy(self.scene.train_ids)[local]
+        v, u = pix // W, pix % W
+        rgb = self.scene.images[frame, v, u].float() / 255.0
+        label = self.scene.labels[frame, v, u].long()
+        frame, u, v = frame.to(self.device), u.to(self.device), v.to(self.device)
+        rays_o, rays_d = pixel_rays(self.K, self.cameras(frame), u, v)
+        return rays_o, rays_d, frame, rgb.to(self.device), label.to(self.device)
+
+    # ----------------------------------------------------------------- training
+    def step(self) -> dict[str, float]:
+        """One optimisation step; returns the loss terms."""
+        self.model.train()
+        cos_ratio = self._set_schedules()
+        rays_o, rays_d, frame, rgb, label = self._batch()
+        out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=True,
+                         divergence_points=2048 if self.variant.deformation else 0)
+        mask = (label > 0).float()[:, None]
+        cfg = self.cfg
+        terms = {
+            "color": losses.masked_l1(out["rgb"], rgb, mask),
+            "mask": losses.mask_bce(out["opacity"], mask),
+            "eikonal": losses.eikonal(out["gradients"], out["inside"]),
+            "semantic": losses.semantic_focal(out["semantic"], label),
+        }
+        loss = terms["color"] + cfg.weight_mask * terms["mask"] + cfg.weight_eikonal * terms["eikonal"] + cfg.weight_semantic * terms["semantic"]
+        if "divergence" in out:
+            terms["deformation"] = losses.divergence_loss(out["divergence"], out["divergence_weights"])
+            loss = loss + cfg.weight_deformation * terms["deformation"]
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.iteration += 1
+        stats = {k: float(v.detach()) for k, v in terms.items()}
+        stats["loss"] = float(loss.detach())
+        stats["psnr"] = psnr(out["rgb"][mask[:, 0] > 0], rgb[mask[:, 0] > 0]) if mask.sum() > 0 else float("nan")
+        stats["s"] = float(self.model.inv_s())
+        return stats
+
+    def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
+        """Train up to ``iterations`` (default ``cfg.iterations``), resuming from ``out_dir/checkpoint.pt``."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        ckpt = self.out_dir / "checkpoint.pt"
+        if ckpt.is_file():
+            self.load(ckpt)
+        target = self.cfg.iterations if iterations is None else iterations
+        start, t0, stats = self.iteration, time.perf_counter(), {}
+        bar = tqdm(total=target, initial=start, desc=f"neus {self.variant_name}", unit="it", disable=not progress_bar)
+        while self.iteration < target:
+            stats = self.step()
+            bar.update(1)
+            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}")
+            if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == target:
+                self.save(ckpt)
+        bar.close()
+        elapsed = time.perf_counter() - t0
+        return {"iterations": self.iteration, "seconds": elapsed, "it_per_s": (self.iteration - start) / max(elapsed, 1e-9), **stats}
+
+    # ----------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
+                "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat}
+
+    def save(self, path: str | Path) -> None:
+        """Atomic checkpoint write (temporary file, then rename)."""
+        path = Path(path)
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state_dict(), tmp)
+        tmp.replace(path)
+
+    def load(self, path: str | Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        if state["variant"] != self.variant_name or state["backend"] != self.cfg.backend:
+            raise ValueError(f"checkpoint {path} is of variant {state['variant']}/{state['backend']}, not {self.variant_name}/{self.cfg.backend}")
+        self.model.load_state_dict(state["model"])
+        if self.poses is not None:
+            self.poses.load_state_dict(state["poses"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.sampler.load_state_dict(state["sampler"])
+        self.iteration = int(state["iteration"])
+
+    # ----------------------------------------------------------------- outputs
+    def refined_w2c(self) -> np.ndarray:
+        """(N, 4, 4) world-to-camera in metres (hand-canonical frame), after pose refinement."""
+        with torch.no_grad():
+            c2w = self.c2w if self.poses is None else self.poses.refine_all(self.c2w)
+        c2w = c2w.double().cpu().numpy()
+        S = self.scene.scale_mat
+        c2w[:, :3, 3] = c2w[:, :3, 3] * S[0, 0] + S[:3, 3]
+        return np.linalg.inv(c2w)
+
+    @torch.no_grad()
+    def render_image(self, frame_id: int, scale: float, chunk: int = 1024) -> dict[str, np.ndarray]:
+        """Render frame ``frame_id`` at ``scale`` × resolution: rgb (h, w, 3), opacity (h, w), semantic (h, w)."""
+        self.model.eval()
+        H, W = self.scene.hw
+        h, w = max(1, round(H * scale)), max(1, round(W * scale))
+        v, u = torch.meshgrid(torch.arange(h, device=self.device), torch.arange(w, device=self.device), indexing="ij")
+        u, v = ((u.reshape(-1) + 0.5) / scale - 0.5), ((v.reshape(-1) + 0.5) / scale - 0.5)
+        trained = frame_id in set(self.scene.train_ids.tolist())
+        fid = torch.full_like(u, frame_id, dtype=torch.long)
+        rays_o, rays_d = pixel_rays(self.K, self.cameras(fid), u, v)
+        parts = {"rgb": [], "opacity": [], "semantic": []}
+        for i in range(0, len(u), chunk):
+            out = self.model(rays_o[i:i + chunk], rays_d[i:i + chunk], fid[i:i + chunk] if trained else None, perturb=False)
+            for k in parts:
+                parts[k].append(out[k])
+        rgb = torch.cat(parts["rgb"]).reshape(h, w, 3)
+        return {"rgb": rgb.clamp(0, 1).cpu().numpy(), "opacity": torch.cat(parts["opacity"]).reshape(h, w).cpu().numpy(),
+                "semantic": torch.cat(parts["semantic"]).argmax(-1).reshape(h, w).cpu().numpy()}
+
+    def write_outputs(self, train_stats: dict) -> dict:
+        """``cameras.npz``, ``holdout.jpg`` and ``metrics.json`` (with held-out PSNR over the object+hand mask)."""
+        np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c())
+        tiles, names, psnrs = [], [], []
+        for fid in self.scene.holdout_ids:
+            r = self.render_image(int(fid), self.cfg.render_scale)
+            h, w = r["opacity"].shape
+            gt = cv2.resize(self.scene.images[fid].numpy(), (w, h), interpolation=cv2.INTER_AREA)
+            gt_labels = cv2.resize(self.scene.labels[fid].numpy(), (w, h), interpolation=cv2.INTER_NEAREST)
+            fg = gt_labels > 0
+            pred = (r["rgb"] * 255).astype(np.uint8)
+            if fg.any():
+                psnrs.append(psnr(torch.from_numpy(r["rgb"][fg]), torch.from_numpy(gt[fg] / 255.0)))
+            tiles += [gt, np.where(fg[..., None], pred, 0).astype(np.uint8), (np.stack([r["opacity"]] * 3, -1) * 255).astype(np.uint8)]
+            names += [f"input {fid}", "render (masked)", "opacity"]
+        if tiles:
+            write_image(self.out_dir / "holdout.jpg", image_grid(tiles, names, columns=3))
+        metrics = {"variant": self.variant_name, "backend": self.cfg.backend, "holdout_psnr_fg": float(np.mean(psnrs)) if psnrs else None,
+                   "holdout_ids": self.scene.holdout_ids.tolist(), **train_stats}
+        (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        return metrics
+
+
+def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
+    """A trainer restored from ``checkpoint`` (scene-free: for mesh extraction and inspection)."""
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    n = state["model"]["appearance.weight"].shape[0]
+    empty = Scene(torch.zeros(n, 1, 1, 3, dtype=torch.uint8), torch.zeros(n, 1, 1, dtype=torch.uint8), torch.eye(3),
+                  torch.eye(4).expand(n, 4, 4).clone(), state["scale_mat"], np.arange(n), np.arange(0))
+    trainer = Trainer(empty, replace(cfg, backend=state["backend"]), state["variant"], Path(checkpoint).parent)
+    trainer.load(checkpoint)
+    return trainer
+
+
+def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> dict:
+    """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``; returns metrics."""
+    torch.set_num_threads(threads)
+    scene = load_scene(frames_dir, cameras_dir, semantics, cfg.holdout_every)
+    trainer = Trainer(scene, cfg, variant, out_dir)
+    return trainer.write_outputs(trainer.train())

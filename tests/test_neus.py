@@ -1,0 +1,174 @@
+"""NeuS stage: renderer formulas, samplers, fields, annealing, training/resume, mesh extraction, Chamfer."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from hhor.config import NeusConfig
+from hhor.eval.geometry import chamfer_distance
+from hhor.neus.data import Scene
+from hhor.neus.encodings import barf_weights
+from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
+from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
+from hhor.neus.renderer import neus_alpha, volume_weights
+from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere
+from hhor.neus.trainer import Trainer
+
+torch.set_num_threads(2)
+
+
+def test_neus_weights_match_direct_formula():
+    """Planar SDF along rays with slope −1: the mid-point estimate is exact, so α must equal NeuS eq. 13."""
+    torch.manual_seed(0)
+    R, n, s = 3, 16, 30.0
+    z = torch.sort(torch.rand(R, n + 1) * 2, -1)[0]
+    offset = torch.rand(R, 1) + 0.5
+    f = offset - z  # f(t) = offset − t, cos = −1
+    dists, mid = z[:, 1:] - z[:, :-1], (z[:, 1:] + z[:, :-1]) / 2
+    weights = volume_weights(neus_alpha(offset - mid, -torch.ones(R, n), dists, s, cos_anneal_ratio=1.0))
+    phi = lambda x: 1 / (1 + math.exp(-s * x))
+    for r in range(R):
+        T = 1.0
+        for i in range(n):
+            a = max((phi(f[r, i]) - phi(f[r, i + 1])) / phi(f[r, i]), 0.0)
+            assert weights[r, i].item() == pytest.approx(T * a, abs=1e-4)
+            T *= 1 - a
+
+
+def test_upsampling_concentrates_near_sphere_surface():
+    rays_o = torch.tensor([[0.0, 0.0, -2.0], [0.1, 0.2, -2.0]])
+    rays_d = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    near, far = near_far_sphere(rays_o, rays_d)
+    assert near[0].item() == pytest.approx(1.0) and far[0].item() == pytest.approx(3.0)
+    z = hierarchical_samples(rays_o, rays_d, near, far, lambda x: x.norm(dim=-1, keepdim=True) - 0.5, 32, 32, 4, perturb=False)
+    hit = 2.0 - torch.sqrt(0.25 - (rays_o[:, :2] ** 2).sum(-1))
+    close = ((z - hit[:, None]).abs() < 0.02).sum(-1)  # stratified alone: ~1 of 64 (spacing 6 cm)
+    assert (close >= 20).all(), close
+
+
+def test_geometric_init_is_a_sphere():
+    torch.manual_seed(0)
+    x = torch.randn(2000, 3)
+    x = x / x.norm(dim=-1, keepdim=True) * torch.rand(2000, 1) * 0.9
+    for field in (MLPField(), make_field("grid", finest_resolution=32)):  # the paper's 8×256 network
+        sdf = field.sdf(x)[:, 0]
+        r = x.norm(dim=-1)
+        assert (torch.sign(sdf) == torch.sign(r - 0.5))[(r - 0.5).abs() > 0.1].float().mean() > 0.95
+        assert (sdf - (r - 0.5)).abs().mean() < 0.15
+
+
+def test_finite_difference_gradient_matches_autograd():
+    field = make_field("grid", finest_resolution=32)
+    x = torch.rand(100, 3) * 1.2 - 0.6
+    g_fd = sdf_with_gradient(field.geometry, x, "finite", 1e-3)[2]
+    g_ad = sdf_with_gradient(field.geometry, x, "autograd")[2]
+    assert torch.allclose(g_fd, g_ad, atol=1e-2)
+
+
+def test_barf_weights():
+    L = 6
+    assert torch.all(barf_weights(0.0, L) == 0)
+    assert torch.allclose(barf_weights(0.5, L), torch.ones(L))
+    p = 0.2  # alpha = 2.4: bands 0, 1 on, band 2 at (1 − cos(0.4π))/2, others off
+    expected = [1.0, 1.0, (1 - math.cos(0.4 * math.pi)) / 2, 0.0, 0.0, 0.0]
+    assert torch.allclose(barf_weights(p, L), torch.tensor(expected), atol=1e-6)
+
+
+def test_guided_sampler_fractions_and_resume():
+    labels = np.zeros((2, 40, 50), np.uint8)
+    labels[:, 10:20, 10:30] = 1
+    labels[:, 25:35, 5:45] = 2
+    s = GuidedRaySampler(labels, total_steps=100)
+    assert np.allclose(s.fractions(), [0.35, 0.35, 0.30])
+    flat = labels.reshape(-1)
+    got = np.bincount(flat[s.sample(1000).numpy()], minlength=3) / 1000
+    assert np.allclose(got, [0.35, 0.35, 0.30], atol=0.01)
+    for _ in range(49):
+        s.sample(10)
+    state = s.state_dict()
+    t = GuidedRaySampler(labels, total_steps=100)
+    t.load_state_dict(state)
+    assert np.allclose(t.fractions(), s.fractions()) and np.allclose(t.fractions(), [0.225, 0.225, 0.55])
+    assert torch.equal(t.sample(64), s.sample(64))
+    assert np.allclose(s.fractions(100), [0.1, 0.1, 0.8])
+
+
+def _tiny_scene(n_frames=6, size=24):
+    """A unit-sphere-normalised scene: a red ball (object) of radius 0.4 seen from a ring of cameras."""
+    K = torch.tensor([[size * 1.2, 0, size / 2], [0, size * 1.2, size / 2], [0, 0, 1.0]])
+    c2w, images, labels = [], [], []
+    v, u = np.mgrid[0:size, 0:size] + 0.5
+    for i in range(n_frames):
+        a = 2 * math.pi * i / n_frames
+        centre = np.array([3 * math.sin(a), 0.0, -3 * math.cos(a)])
+        fwd = -centre / np.linalg.norm(centre)
+        right = np.cross([0, 1.0, 0], fwd)
+        right /= np.linalg.norm(right)
+        T = np.eye(4)
+        T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
+        T[:3, 3] = centre
+        d = np.stack([(u - size / 2) / K[0, 0].item(), (v - size / 2) / K[1, 1].item(), np.ones_like(u)], -1) @ T[:3, :3].T
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        b = (d * centre).sum(-1)
+        hit = b**2 - (centre @ centre - 0.16) > 0
+        img = np.zeros((size, size, 3), np.uint8)
+        img[hit] = (200, 40, 40)
+        c2w.append(T)
+        images.append(img)
+        labels.append(np.where(hit, 2, 0).astype(np.uint8))
+    ids = np.arange(n_frames)
+    return Scene(torch.from_numpy(np.stack(images)), torch.from_numpy(np.stack(labels)), K, torch.tensor(np.stack(c2w), dtype=torch.float32),
+                 np.eye(4), ids[ids != 3], ids[ids == 3])
+
+
+TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
+
+
+def _tiny_trainer(tmp_path, variant="ours", iterations=20):
+    cfg = replace(TINY, iterations=iterations)
+    return Trainer(_tiny_scene(), cfg, variant, tmp_path)
+
+
+def test_training_lowers_the_loss(tmp_path):
+    trainer = _tiny_trainer(tmp_path, "ours", iterations=40)
+    first = np.mean([trainer.step()["loss"] for _ in range(3)])
+    for _ in range(34):
+        trainer.step()
+    last = np.mean([trainer.step()["loss"] for _ in range(3)])
+    assert last < first
+
+
+def test_resume_continues_iteration_count(tmp_path):
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=10)
+    trainer.train(iterations=5, progress_bar=False)
+    assert (tmp_path / "checkpoint.pt").is_file()
+    resumed = _tiny_trainer(tmp_path, "camera", iterations=10)
+    stats = resumed.train(progress_bar=False)
+    assert resumed.iteration == 10 and stats["iterations"] == 10
+    assert resumed.sampler.step == 10
+    metrics = resumed.write_outputs(stats)
+    assert (tmp_path / "holdout.jpg").is_file() and metrics["holdout_ids"] == [3]
+    assert np.load(tmp_path / "cameras.npz")["w2c"].shape == (6, 4, 4)
+
+
+def test_mesh_of_analytic_sphere_has_right_radius():
+    volume = sdf_volume(lambda x: x.norm(dim=-1, keepdim=True) - 0.6, 64)
+    verts, faces = marching_cubes_sdf(volume)
+    assert np.abs(np.linalg.norm(verts, axis=1) - 0.6).max() < 0.01
+    import trimesh
+
+    mesh = trimesh.Trimesh(verts, faces)
+    assert mesh.volume > 0  # outward-facing
+
+
+def test_chamfer_matches_brute_force():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(70, 3))
+    d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    assert chamfer_distance(a, b) == pytest.approx(0.5 * (d.min(1).mean() + d.min(0).mean()))
+    assert chamfer_distance(a, a) == 0.0
+    with pytest.raises(ValueError):
+        chamfer_distance(a, np.zeros((0, 3)))

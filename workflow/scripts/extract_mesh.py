@@ -1,0 +1,9 @@
+"""Snakemake adapter for rule extract_mesh."""
+import sys
+
+sys.stderr = open(snakemake.log[0], "w")
+
+from hhor.config import NeusConfig, section
+from hhor.neus.mesh import mesh_from_checkpoint
+
+mesh_from_checkpoint(snakemake.input.checkpoint, snakemake.output[0], section(NeusConfig, snakemake.params.neus, "neus"))
