@@ -70,7 +70,9 @@ masks:
   max_changed_fraction: 0.6 # error if most frames differ from the background photo in more pixels than this
   skin_bins: 16             # RGB histogram bins per channel of the per-video hand/object colour models
   prior_sigma_px: 3.0       # softness (px) of the rendered-hand prior at its boundary
+  palm_prior: 0.5           # cap of the prior where the rendered hand shows its palm side (the object may cover it)
   colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
+  grabcut_iterations: 2     # GrabCut refinement of the hand/object split (0: off)
   forearm_margin: 1.25      # forearm proxy radius / wrist radius
   forearm_length_m: 0.35
 
@@ -83,6 +85,8 @@ neus:
   n_samples: 32         # stratified samples per ray (paper 64)
   n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
   up_sample_steps: 2    # paper 4
+  skip_weight: 1.0e-4   # samples with NeuS weight <= this (from a gradient-free pass) are not rendered; 0: off
+  eikonal_fraction: 0.25  # random fraction of samples the eikonal term is evaluated on (unbiased); 1: all
   lr: 1.0e-3            # network weights (paper 5e-4)
   grid_lr: 1.0e-2       # grid features
   pose_lr: 1.0e-3       # per-frame se(3) corrections

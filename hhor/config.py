@@ -108,6 +108,8 @@ class NeusConfig:
     n_samples: int = 32
     n_importance: int = 32
     up_sample_steps: int = 2
+    skip_weight: float = 1.0e-4
+    eikonal_fraction: float = 0.25
     lr: float = 1.0e-3
     grid_lr: float = 1.0e-2
     pose_lr: float = 1.0e-3
@@ -148,7 +150,9 @@ class MasksConfig:
     max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match
     skin_bins: int = 16  # colour histogram bins per RGB channel of the per-video hand/object colour models
     prior_sigma_px: float = 3.0  # softness of the rendered-hand prior at its boundary
+    palm_prior: float = 0.5  # cap of the prior where the rendered hand shows its palm side (the object may cover it)
     colour_weight: float = 1.0  # weight of the colour log-likelihood ratio against the prior
+    grabcut_iterations: int = 2  # GrabCut refinement of the hand/object split (0: off)
     forearm_margin: float = 1.25  # forearm proxy radius / wrist radius
     forearm_length_m: float = 0.35
 

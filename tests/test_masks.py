@@ -17,6 +17,7 @@ from hhor.hand.model import load_hand_model
 from hhor.masks.foreground import BackgroundModel, check_background, foreground_mask
 from hhor.masks.io import ground_truth_hand, load_labels, make_masks
 from hhor.masks.rasterize import rasterize_mesh
+from hhor.masks.semantic import _grabcut
 from hhor.masks.wrist import forearm_region, wrist_edge_vertices, wrist_plane
 
 from test_config import ROOT
@@ -68,12 +69,37 @@ def hand():
 def test_rasteriser_matches_ray_casting(hand):
     model, R, T = hand
     K = default_intrinsics(W, H)
-    cam = model.v_template @ R.T + T
-    mask = rasterize_mesh(cam, model.f, K, H, W)
+    fv = model.v_template[model.f]
+    palm_faces = np.cross(fv[:, 1] - fv[:, 0], fv[:, 2] - fv[:, 0])[:, 2] > 0
     uv = np.stack(np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5), -1).reshape(-1, 2)
     rays = pixel_rays(K, uv)
-    hits = trimesh.Trimesh(cam, model.f, process=False).ray.intersects_any(np.zeros_like(rays), rays).reshape(H, W)
-    assert hits.sum() > 500 and iou(mask, hits) > 0.97
+    flip = Rotation.from_euler("y", 180, degrees=True).as_matrix()
+    # Palm towards the camera, then away (its thin-finger silhouette loses more to the 50 % coverage rule).
+    for turn, palm_share, silhouette in [(np.eye(3), (0.9, 1.0), 0.97), (flip, (0.0, 0.1), 0.95)]:
+        cam = model.v_template @ (turn @ R).T + T
+        mask, palm = rasterize_mesh(cam, model.f, K, H, W, palm_faces)
+        first = trimesh.Trimesh(cam, model.f, process=False).ray.intersects_first(np.zeros_like(rays), rays).reshape(H, W)
+        hits = first >= 0
+        assert hits.sum() > 500 and iou(mask, hits) > silhouette
+        # The nearest face decides which side a pixel sees.
+        hit_palm = hits & palm_faces[np.maximum(first, 0)]
+        assert palm_share[0] <= hit_palm.sum() / hits.sum() <= palm_share[1]
+        assert np.mean(palm[hits] == hit_palm[hits]) > 0.97
+    assert not rasterize_mesh(cam, model.f, K, H, W)[1].any()
+
+
+def test_grabcut_moves_the_hand_object_border_to_the_colour_edge():
+    rng = np.random.default_rng(2)
+    yy, xx = np.mgrid[:H, :W]
+    body = np.hypot(xx - 80, yy - 60) < 45
+    skin = xx < 70
+    frame = np.where(skin[..., None], [200, 150, 120], [90, 120, 200]) * body[..., None] + 128 * ~body[..., None]
+    frame = frame + rng.normal(0, 8, (H, W, 3))
+    frame = np.clip(frame, 0, 255).astype(np.uint8)
+    for guess in (55, 90):  # the border of score > 0 (prior and colour) is 15 / 20 px off the colour edge at 70
+        score = np.select([xx < 40, xx < guess, xx < 110], [3.0, 0.5, -0.5], -3.0)
+        hand = _grabcut(frame, body, score, 2)
+        assert not (hand & ~body).any() and iou(hand, body & skin) > 0.95
 
 
 def test_forearm_region_is_the_arm_side_of_the_wrist_line(hand):

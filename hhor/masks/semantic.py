@@ -2,13 +2,19 @@
 
 Per frame, the fitted hand mesh (cut at the wrist plane, :mod:`hhor.masks.wrist`) is rasterised into a hand
 prior, the forearm frustum into a forearm region, and the foreground is taken from the background photo
-(:mod:`hhor.masks.foreground`), growing weak (shadow-like) changes only near the hand prior. A per-video colour
+(:mod:`hhor.masks.foreground`), growing weak (shadow-like) changes only near the hand prior; of the foreground
+less the forearm, only the components touching the prior are kept (the object touches the hand; apart from it
+are shadows). The rasteriser also tells which covered pixels see the hand's palm side (faces whose outward
+normal has +z in the hand-canonical frame): there the object, held against the palm, often covers the hand,
+so the prior is capped at ``palm_prior`` and the colour decides. A per-video colour
 model (:mod:`hhor.masks.colour`) learnt from confidently-hand pixels (foreground inside the eroded prior, less
 the colours rarer there than outside: the object covering the hand) against confidently-other ones (foreground
 well outside the dilated prior) then decides each foreground pixel by
 ``clip(d / prior_sigma_px, ±2) + colour_weight * llr > 0`` with ``d`` the signed distance (px) to the prior's
 boundary (positive inside): the colour overrides the prior where the object covers the hand and where the
-prior is off by a few pixels. Object = foreground - hand - forearm.
+prior is off by a few pixels. Optionally (``grabcut_iterations`` > 0) GrabCut on the foreground's bounding box
+refines that hand/object split, with the pixels of ``|score| > 2.5`` and the non-foreground fixed.
+Object = foreground - hand - forearm.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from hhor.masks.wrist import forearm_region, hand_side_faces, wrist_plane
 
 BACKGROUND, HAND, OBJECT = 0, 1, 2
 _PRIOR_CLIP = 2.0
+_GRABCUT_SURE = 2.5  # |score| beyond which GrabCut keeps a pixel's label fixed
 _SURE_PX = 4  # erosion / dilation (px) of the prior that bounds the colour model's training pixels
 _OTHER_PX = 10
 _MAX_SAMPLES = 200_000
@@ -53,6 +60,30 @@ def _near(prior: np.ndarray, fraction: float) -> np.ndarray:
     ys, xs = np.nonzero(prior)
     size = np.hypot(xs.max() - xs.min(), ys.max() - ys.min())
     return cv2.distanceTransform((~prior).astype(np.uint8), cv2.DIST_L2, 3) <= fraction * size
+
+
+def _touching(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """The connected components (8-connected) of ``mask`` that overlap ``seed``."""
+    _, lab = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    keep = np.unique(lab[mask & seed])
+    return np.isin(lab, keep[keep > 0])
+
+
+def _grabcut(frame: np.ndarray, body: np.ndarray, score: np.ndarray, iterations: int) -> np.ndarray:
+    """Hand (H, W) bool within ``body`` by GrabCut on its bounding box, started from ``score > 0`` with the
+    pixels beyond ``±_GRABCUT_SURE`` and everything outside ``body`` fixed."""
+    if not body.any():
+        return body
+    gc = np.where(score > 0, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
+    gc[score > _GRABCUT_SURE] = cv2.GC_FGD
+    gc[(score < -_GRABCUT_SURE) | ~body] = cv2.GC_BGD
+    ys, xs = np.nonzero(body)
+    box = np.s_[max(ys.min() - 5, 0) : ys.max() + 6, max(xs.min() - 5, 0) : xs.max() + 6]
+    sub = gc[box]  # a view: grabCut labels it in place
+    if (sub == cv2.GC_FGD).any() and ((sub == cv2.GC_BGD) & body[box]).any():
+        models = np.zeros((1, 65)), np.zeros((1, 65))
+        cv2.grabCut(np.ascontiguousarray(frame[box]), sub, None, *models, iterations, cv2.GC_INIT_WITH_MASK)
+    return body & ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD))
 
 
 def _sample(pixels: list[np.ndarray], rng: np.random.Generator) -> np.ndarray:
@@ -83,21 +114,26 @@ def make_semantic_maps(
     plane = wrist_plane(hand_vertices, wrist_ids)
     faces = hand_side_faces(hand_vertices, hand_faces, plane)
     prior = np.zeros((n, h, w), bool)
+    palm = np.zeros((n, h, w), bool)
+    fv = hand_vertices[faces]
+    palm_faces = np.cross(fv[:, 1] - fv[:, 0], fv[:, 2] - fv[:, 0])[:, 2] > 0  # outward normal towards +z
     forearm = np.zeros((n, h, w), bool)
     foreground = np.zeros((n, h, w), bool)
+    body = np.zeros((n, h, w), bool)
     for i in range(n):
         if observed[i]:
-            prior[i] = rasterize_mesh(hand_vertices @ R[i].T + T[i], faces, K, h, w)
+            prior[i], palm[i] = rasterize_mesh(hand_vertices @ R[i].T + T[i], faces, K, h, w, palm_faces)
             forearm[i] = forearm_region(plane, R[i], T[i], K, h, w, cfg) & ~prior[i]
         foreground[i] = foreground_mask(frames[i], background, _near(prior[i], cfg.near_hand) if observed[i] else None)
+        # The object touches the hand: blobs apart from it (and from the forearm) are shadows or scene changes.
+        body[i] = _touching(foreground[i] & ~forearm[i], prior[i]) if observed[i] else foreground[i]
 
     kernel = lambda r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))  # noqa: E731
     hand_px, other_px = [], []
     for i in np.nonzero(observed)[0]:
-        body = foreground[i] & ~forearm[i]
         p = prior[i].astype(np.uint8)
-        hand_px.append(frames[i][body & (cv2.erode(p, kernel(_SURE_PX)) > 0)])
-        other_px.append(frames[i][body & (cv2.dilate(p, kernel(_OTHER_PX)) == 0)])
+        hand_px.append(frames[i][body[i] & (cv2.erode(p, kernel(_SURE_PX)) > 0)])
+        other_px.append(frames[i][body[i] & (cv2.dilate(p, kernel(_OTHER_PX)) == 0)])
     rng = np.random.default_rng(0)
     inside, other = _sample(hand_px, rng), _sample(other_px, rng)
     # Object pixels covering the hand contaminate the inside samples; colours rarer inside than outside are dropped.
@@ -106,13 +142,16 @@ def make_semantic_maps(
 
     labels = np.zeros((n, h, w), np.uint8)
     for i in range(n):
-        body = foreground[i] & ~forearm[i]
         if not observed[i]:
-            labels[i][body] = OBJECT
+            labels[i][body[i]] = OBJECT
             continue
         score = np.clip(_signed_distance(prior[i]) / cfg.prior_sigma_px, -_PRIOR_CLIP, _PRIOR_CLIP)
+        score[palm[i]] = np.minimum(score[palm[i]], cfg.palm_prior)
         score += cfg.colour_weight * cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
-        hand = cv2.medianBlur((body & (score > 0)).astype(np.uint8), 5) > 0
-        labels[i][body] = OBJECT
-        labels[i][body & hand] = HAND
+        hand = body[i] & (score > 0)
+        if cfg.grabcut_iterations:
+            hand = _grabcut(frames[i], body[i], score, cfg.grabcut_iterations)
+        hand = cv2.medianBlur(hand.astype(np.uint8), 5) > 0
+        labels[i][body[i]] = OBJECT
+        labels[i][body[i] & hand] = HAND
     return SemanticMaps(labels, foreground, prior, forearm)

@@ -83,7 +83,9 @@ properties:
       max_changed_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
       skin_bins: {enum: [4, 8, 16, 32, 64]}
       prior_sigma_px: {type: number, exclusiveMinimum: 0}
+      palm_prior: {type: number}
       colour_weight: {type: number, minimum: 0}
+      grabcut_iterations: {type: integer, minimum: 0}
       forearm_margin: {type: number, exclusiveMinimum: 0}
       forearm_length_m: {type: number, exclusiveMinimum: 0}
   neus:
@@ -98,6 +100,8 @@ properties:
       n_samples: {type: integer, minimum: 2}
       n_importance: {type: integer, minimum: 0}
       up_sample_steps: {type: integer, minimum: 0}
+      skip_weight: {type: number, minimum: 0, maximum: 1}
+      eikonal_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
       lr: {type: number, exclusiveMinimum: 0}
       grid_lr: {type: number, exclusiveMinimum: 0}
       pose_lr: {type: number, minimum: 0}
