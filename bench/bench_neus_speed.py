@@ -1,49 +1,64 @@
 """Training iterations/s of the NeuS field backends side by side, at equal rays × samples, on one scene.
 
-    python bench/bench_neus_speed.py [--rays 512] [--samples 32 32] [--iterations 5] [--threads 2]
+    python bench/bench_neus_speed.py [--rays 256] [--samples 32 32] [--iterations 10] [--threads 2] [--no-skip]
 
-Uses the synthetic tiny scene of the tests (a ball seen from a ring of cameras), variant ``vanilla``.
+Scene: :func:`hhor.neus.data.toy_scene` (a ball seen from a ring of cameras), variant ``vanilla``. Each backend is
+run with the configured sample skipping / eikonal subset (``neus.skip_weight``, ``neus.eikonal_fraction``) and,
+unless ``--no-skip``, also without them (every sample rendered with gradients, as in plain NeuS). Backends run
+interleaved in one process (rounds of ``--iterations`` steps each, best round reported) because the CPU is shared.
+Prints wall-clock it/s, process CPU seconds per iteration, and the ratio to ``mlp`` with the same settings.
 """
 
 import argparse
-import sys
 import tempfile
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_neus import _tiny_scene  # noqa: E402
-
-from hhor.config import NeusConfig  # noqa: E402
-from hhor.neus.trainer import Trainer  # noqa: E402
+from hhor.config import NeusConfig
+from hhor.neus.data import toy_scene
+from hhor.neus.trainer import Trainer
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--rays", type=int, default=512)
+    ap.add_argument("--rays", type=int, default=256)
     ap.add_argument("--samples", type=int, nargs=2, default=(32, 32))
-    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--backends", nargs="+", default=["grid", "mlp"])
+    ap.add_argument("--no-skip", action="store_true", help="only the configured settings, not also the all-samples run")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rows = []
-    for backend in ("grid", "mlp"):
-        cfg = replace(NeusConfig(), backend=backend, batch_rays=args.rays, n_samples=args.samples[0], n_importance=args.samples[1],
-                      up_sample_steps=2 if args.samples[1] else 0, iterations=10**6)
-        with tempfile.TemporaryDirectory() as tmp:
-            trainer = Trainer(_tiny_scene(size=64), cfg, "vanilla", tmp)
-            trainer.step()  # warm-up
-            t0 = time.perf_counter()
-            for _ in range(args.iterations):
+    base = NeusConfig()
+    settings = [("skip", {})] + ([] if args.no_skip else [("all", {"skip_weight": 0.0, "eikonal_fraction": 1.0})])
+    trainers = {}
+    tmp = tempfile.TemporaryDirectory()
+    for setting, over in settings:
+        for backend in args.backends:
+            cfg = replace(base, backend=backend, batch_rays=args.rays, n_samples=args.samples[0], n_importance=args.samples[1],
+                          up_sample_steps=2 if args.samples[1] else 0, iterations=10**6, device="cpu", **over)
+            trainer = Trainer(toy_scene(size=64), cfg, "vanilla", f"{tmp.name}/{setting}_{backend}")
+            for _ in range(20 if backend == "grid" else 3):  # warm-up: past the first steps where the sphere fills the view
                 trainer.step()
-            rows.append((backend, args.iterations / (time.perf_counter() - t0)))
-    print(f"rays {args.rays} x samples {sum(args.samples)}  device {trainer.device}  threads {args.threads}")
-    print(f"{'backend':8s} {'it/s':>8s} {'x mlp':>7s}")
-    for backend, its in rows:
-        print(f"{backend:8s} {its:8.3f} {its / rows[1][1]:7.1f}")
+            trainers[(setting, backend)] = trainer
+    best = {k: (float("inf"), float("inf"), 0.0) for k in trainers}
+    for _ in range(args.rounds):
+        for key, trainer in trainers.items():
+            w0, c0, kept = time.perf_counter(), time.process_time(), 0.0
+            for _ in range(args.iterations):
+                kept += trainer.step()["kept"]
+            wall, cpu = (time.perf_counter() - w0) / args.iterations, (time.process_time() - c0) / args.iterations
+            if wall < best[key][0]:
+                best[key] = (wall, cpu, kept / args.iterations)
+    print(f"rays {args.rays} x samples {sum(args.samples)}  threads {args.threads}  skip_weight {base.skip_weight}  "
+          f"eikonal_fraction {base.eikonal_fraction}  (best of {args.rounds} rounds x {args.iterations} its)")
+    print(f"{'setting':8s} {'backend':8s} {'it/s':>8s} {'cpu s/it':>9s} {'kept':>6s} {'x mlp':>7s}")
+    for (setting, backend), (wall, cpu, kept) in best.items():
+        ref = best.get((setting, "mlp"), (wall,))[0]
+        print(f"{setting:8s} {backend:8s} {1 / wall:8.3f} {cpu:9.3f} {kept:6.2f} {ref / wall:7.1f}")
 
 
 if __name__ == "__main__":

@@ -80,12 +80,12 @@ neus:
   backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
-  iterations: 2000
+  iterations: 1000      # default profile: ~10 min per object on a shared 2-core CPU (grid backend, variant ours)
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)
   n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
   up_sample_steps: 2    # paper 4
-  skip_weight: 1.0e-4   # samples with NeuS weight <= this (from a gradient-free pass) are not rendered; 0: off
+  skip_weight: 1.0e-4   # samples whose weight (estimated from the up-sampling SDF) is <= this are not rendered; 0: off
   eikonal_fraction: 0.25  # random fraction of samples the eikonal term is evaluated on (unbiased); 1: all
   lr: 1.0e-3            # network weights (paper 5e-4)
   grid_lr: 1.0e-2       # grid features
@@ -98,7 +98,7 @@ neus:
   weight_deformation: 10.0
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   checkpoint_every: 500
-  render_scale: 0.25    # held-out render resolution
+  render_scale: 0.125   # held-out render resolution (fraction of the frame size)
   mesh_resolution: 192
   device: auto          # auto: CUDA if available, else CPU
   seed: 0

@@ -103,7 +103,7 @@ class NeusConfig:
     backend: Literal["grid", "mlp"] = "grid"
     cameras: Literal["groundtruth", "tracked"] = "groundtruth"
     semantics: Literal["groundtruth", "masks"] = "groundtruth"
-    iterations: int = 2000
+    iterations: int = 1000
     batch_rays: int = 512
     n_samples: int = 32
     n_importance: int = 32
@@ -121,7 +121,7 @@ class NeusConfig:
     weight_deformation: float = 10.0
     holdout_every: int = 10
     checkpoint_every: int = 500
-    render_scale: float = 0.25
+    render_scale: float = 0.125
     mesh_resolution: int = 192
     device: Literal["auto", "cpu", "cuda"] = "auto"
     seed: int = 0

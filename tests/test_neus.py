@@ -9,12 +9,13 @@ import torch
 
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance
-from hhor.neus.data import Scene
+from hhor.neus.data import pixel_rays, toy_scene
 from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere
+from hhor.neus.optim import RowSparseAdam
 from hhor.neus.trainer import Trainer
 
 torch.set_num_threads(2)
@@ -68,6 +69,45 @@ def test_finite_difference_gradient_matches_autograd():
     assert torch.allclose(g_fd, g_ad, atol=1e-2)
 
 
+def test_grid_matches_grid_sample_and_analytic_gradient_matches_autograd():
+    """One-gather trilinear = ``F.grid_sample`` (border, align_corners); closed-form ∇f and its parameter gradient
+    (what the eikonal term back-propagates) = autograd's, also with BARF-annealed levels."""
+    torch.manual_seed(0)
+    field = make_field("grid", n_levels=4, features=2, base_resolution=8, finest_resolution=32).double()
+    for p in field.parameters():
+        p.data.normal_(0.0, 0.3)
+    grid = field.grid
+    x = torch.rand(300, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the cube: border clamping
+    ref = torch.cat([torch.nn.functional.grid_sample(grid.level(l), x.reshape(1, -1, 1, 1, 3), mode="bilinear", padding_mode="border",
+                                                     align_corners=True).reshape(2, -1).T for l in range(4)], -1)
+    assert torch.allclose(grid(x), ref, atol=1e-12)
+    for progress in (None, 0.3):
+        field.set_progress(progress)
+        sdf, feat, g = field.geometry_with_gradient(x)
+        sdf_ad, feat_ad, g_ad = sdf_with_gradient(field.geometry, x, "autograd")
+        assert torch.allclose(sdf, sdf_ad) and torch.allclose(feat, feat_ad) and torch.allclose(g, g_ad, atol=1e-10)
+        eik = lambda grad: ((grad.norm(dim=-1) - 1) ** 2).sum()
+        params = [grid.table, field.sdf_net[0].weight]
+        for a, b in zip(torch.autograd.grad(eik(g), params), torch.autograd.grad(eik(g_ad), params)):
+            assert torch.allclose(a.to_dense(), b.to_dense(), atol=1e-9)
+
+
+def test_row_sparse_adam_is_adam_on_touched_rows():
+    torch.manual_seed(0)
+    ref, dense, sparse = (torch.nn.Parameter(torch.ones(20, 3)) for _ in range(3))
+    opts = [torch.optim.Adam([ref], lr=0.1, betas=(0.9, 0.99), eps=1e-15), RowSparseAdam([dense], lr=0.1),
+            RowSparseAdam([{"params": [sparse], "row_sparse": True}], lr=0.1)]
+    rows = torch.arange(10).repeat(2)  # rows 10.. are never read
+    for _ in range(4):
+        w = torch.randn(20, 3)
+        for p, opt, sp in zip((ref, dense, sparse), opts, (False, False, True)):
+            opt.zero_grad()
+            (torch.nn.functional.embedding(rows, p, sparse=sp) * w).sum().backward()
+            opt.step()
+    assert torch.allclose(dense, ref, atol=1e-6) and torch.allclose(sparse[:10], ref[:10], atol=1e-6)
+    assert torch.all(sparse[10:] == 1.0)  # untouched rows do not move
+
+
 def test_barf_weights():
     L = 6
     assert torch.all(barf_weights(0.0, L) == 0)
@@ -96,40 +136,12 @@ def test_guided_sampler_fractions_and_resume():
     assert np.allclose(s.fractions(100), [0.1, 0.1, 0.8])
 
 
-def _tiny_scene(n_frames=6, size=24):
-    """A unit-sphere-normalised scene: a red ball (object) of radius 0.4 seen from a ring of cameras."""
-    K = torch.tensor([[size * 1.2, 0, size / 2], [0, size * 1.2, size / 2], [0, 0, 1.0]])
-    c2w, images, labels = [], [], []
-    v, u = np.mgrid[0:size, 0:size] + 0.5
-    for i in range(n_frames):
-        a = 2 * math.pi * i / n_frames
-        centre = np.array([3 * math.sin(a), 0.0, -3 * math.cos(a)])
-        fwd = -centre / np.linalg.norm(centre)
-        right = np.cross([0, 1.0, 0], fwd)
-        right /= np.linalg.norm(right)
-        T = np.eye(4)
-        T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
-        T[:3, 3] = centre
-        d = np.stack([(u - size / 2) / K[0, 0].item(), (v - size / 2) / K[1, 1].item(), np.ones_like(u)], -1) @ T[:3, :3].T
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        b = (d * centre).sum(-1)
-        hit = b**2 - (centre @ centre - 0.16) > 0
-        img = np.zeros((size, size, 3), np.uint8)
-        img[hit] = (200, 40, 40)
-        c2w.append(T)
-        images.append(img)
-        labels.append(np.where(hit, 2, 0).astype(np.uint8))
-    ids = np.arange(n_frames)
-    return Scene(torch.from_numpy(np.stack(images)), torch.from_numpy(np.stack(labels)), K, torch.tensor(np.stack(c2w), dtype=torch.float32),
-                 np.eye(4), ids[ids != 3], ids[ids == 3])
-
-
 TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
 
 
 def _tiny_trainer(tmp_path, variant="ours", iterations=20):
     cfg = replace(TINY, iterations=iterations)
-    return Trainer(_tiny_scene(), cfg, variant, tmp_path)
+    return Trainer(toy_scene(), cfg, variant, tmp_path)
 
 
 def test_training_lowers_the_loss(tmp_path):
@@ -139,6 +151,25 @@ def test_training_lowers_the_loss(tmp_path):
         trainer.step()
     last = np.mean([trainer.step()["loss"] for _ in range(3)])
     assert last < first
+
+
+def test_sample_skipping_changes_renders_little(tmp_path):
+    """Skipped samples (estimated weight ≤ 1e-4) barely change the rendered colour and opacity of a trained model."""
+    trainer = _tiny_trainer(tmp_path, "vanilla", iterations=30)
+    for _ in range(30):
+        trainer.step()
+    model = trainer.model.eval()
+    H, W = trainer.scene.hw
+    v, u = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    fid = torch.full((H * W,), 3)
+    rays_o, rays_d = pixel_rays(trainer.K, trainer.cameras(fid), u.reshape(-1).float(), v.reshape(-1).float())
+    with torch.no_grad():
+        model.skip_weight = 1e-4
+        skipped = model(rays_o, rays_d, None, perturb=False)
+        model.skip_weight = 0.0
+        full = model(rays_o, rays_d, None, perturb=False)
+    assert skipped["kept"] < 0.8 * full["kept"]
+    assert (skipped["rgb"] - full["rgb"]).abs().max() < 0.02 and (skipped["opacity"] - full["opacity"]).abs().max() < 0.02
 
 
 def test_resume_continues_iteration_count(tmp_path):

@@ -13,3 +13,5 @@ neus:
   lr: 5.0e-4
   checkpoint_every: 5000
   mesh_resolution: 512
+  skip_weight: 0.0        # every sample rendered with gradients, eikonal on all samples: plain NeuS
+  eikonal_fraction: 1.0

@@ -7,4 +7,5 @@ neus:
   n_samples: 16
   n_importance: 16
   up_sample_steps: 1
+  render_scale: 0.1
   mesh_resolution: 64

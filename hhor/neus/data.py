@@ -14,6 +14,7 @@ Inputs (per object):
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -139,3 +140,32 @@ def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Ten
     d_cam = torch.stack([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], torch.ones_like(u, dtype=torch.float32)], -1)
     d = (c2w[:, :3, :3] @ d_cam[..., None])[..., 0]
     return c2w[:, :3, 3], d / d.norm(dim=-1, keepdim=True)
+
+
+def toy_scene(n_frames: int = 6, size: int = 24) -> Scene:
+    """A tiny unit-sphere-normalised scene for tests and benchmarks: a red ball (object, label 2) of radius 0.4
+    seen by ``n_frames`` ``size``×``size`` cameras on a ring of radius 3; frame 3 is held out."""
+    K = torch.tensor([[size * 1.2, 0, size / 2], [0, size * 1.2, size / 2], [0, 0, 1.0]])
+    c2w, images, labels = [], [], []
+    v, u = np.mgrid[0:size, 0:size] + 0.5
+    for i in range(n_frames):
+        a = 2 * math.pi * i / n_frames
+        centre = np.array([3 * math.sin(a), 0.0, -3 * math.cos(a)])
+        fwd = -centre / np.linalg.norm(centre)
+        right = np.cross([0, 1.0, 0], fwd)
+        right /= np.linalg.norm(right)
+        T = np.eye(4)
+        T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
+        T[:3, 3] = centre
+        d = np.stack([(u - size / 2) / K[0, 0].item(), (v - size / 2) / K[1, 1].item(), np.ones_like(u)], -1) @ T[:3, :3].T
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        b = (d * centre).sum(-1)
+        hit = b**2 - (centre @ centre - 0.16) > 0
+        img = np.zeros((size, size, 3), np.uint8)
+        img[hit] = (200, 40, 40)
+        c2w.append(T)
+        images.append(img)
+        labels.append(np.where(hit, 2, 0).astype(np.uint8))
+    ids = np.arange(n_frames)
+    return Scene(torch.from_numpy(np.stack(images)), torch.from_numpy(np.stack(labels)), K, torch.tensor(np.stack(c2w), dtype=torch.float32),
+                 np.eye(4), ids[ids != 3], ids[ids == 3])

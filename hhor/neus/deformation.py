@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from hhor.neus.encodings import FrequencyEncoding
-from hhor.neus.poses import se3_exp
+from hhor.neus.poses import se3_apply
 
 
 class DeformationField(nn.Module):
@@ -38,8 +38,7 @@ class DeformationField(nn.Module):
 
     def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
         xi = self.net(torch.cat([self.encoding(x), self.latent(frame_ids, x.shape[0])], -1))
-        T = se3_exp(xi)
-        return (T[:, :3, :3] @ x[..., None])[..., 0] + T[:, :3, 3]
+        return se3_apply(xi, x)
 
 
 def hutchinson_divergence(displacement, x: torch.Tensor, step: float = 1e-3) -> torch.Tensor:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -51,46 +52,92 @@ class FrequencyEncoding(nn.Module):
         return torch.cat([x, enc.flatten(-2)], dim=-1)
 
 
+_CORNERS = torch.tensor([[(c >> 0) & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])  # (8, 3) x, y, z bits
+
+
 class MultiResGrid(nn.Module):
     """Multi-resolution dense feature grid over the cube [-1, 1]³ (Instant-NGP layout, dense instead of hashed).
 
-    Level ``l`` has resolution ``round(base · growth^l)`` with ``growth = (finest/base)^(1/(L−1))`` and ``F``
-    features per vertex, read by trilinear interpolation (``grid_sample``); levels are concatenated. Dense grids
-    are chosen over a hash table because ``grid_sample`` is a single fused kernel on CPU and GPU.
-    With ``progress`` set, level ``l`` is weighted by :func:`barf_weights` (progressive activation of finer levels).
+    Level ``l`` has resolution ``r_l = round(base · growth^l)`` with ``growth = (finest/base)^(1/(L−1))`` and ``F``
+    features per vertex; all levels live in one flat table ``table`` (Σ r_l³, F) (vertex ``(i, j, k)`` of level
+    ``l`` at row ``offset_l + (k·r_l + j)·r_l + i``), read by trilinear interpolation with ``align_corners=True``
+    and border clamping — the same values as ``F.grid_sample(mode="bilinear", padding_mode="border",
+    align_corners=True)`` — in one gather for all levels, whose gradient is sparse (see :mod:`hhor.neus.optim`). :meth:`forward` can also return the exact spatial
+    Jacobian of the features (∂ of the trilinear weights), which gives the SDF gradient analytically.
+    With ``progress`` set, level ``l`` is weighted by :func:`barf_weights` (progressive activation of finer levels);
+    levels with weight 0 are not read.
 
-    Shapes: x (P, 3) in [-1, 1] -> (P, n_levels · F).
+    Shapes: x (P, 3) in [-1, 1] -> (P, n_levels · F) [and Jacobian (P, n_levels · F, 3)].
     """
 
     def __init__(self, n_levels: int = 8, features: int = 4, base_resolution: int = 16, finest_resolution: int = 128, init_std: float = 1e-4):
         super().__init__()
         growth = (finest_resolution / base_resolution) ** (1.0 / max(n_levels - 1, 1))
         self.resolutions = [int(round(base_resolution * growth**level)) for level in range(n_levels)]
-        self.grids = nn.ParameterList(nn.Parameter(torch.randn(1, features, r, r, r) * init_std) for r in self.resolutions)
+        offsets = np.cumsum([0] + [r**3 for r in self.resolutions])
+        self.offsets = [int(o) for o in offsets]
+        self.table = nn.Parameter(torch.randn(self.offsets[-1], features) * init_std)
+        self.register_buffer("_res", torch.tensor(self.resolutions, dtype=torch.long), persistent=False)
+        self.register_buffer("_off", torch.tensor(self.offsets[:-1], dtype=torch.long), persistent=False)
+        self.register_buffer("_corners", _CORNERS.clone(), persistent=False)
         self.features = features
+        self.n_levels = n_levels
         self.progress: float | None = None
 
     @property
     def out_dim(self) -> int:
-        return len(self.grids) * self.features
+        return self.n_levels * self.features
+
+    def level(self, level: int) -> torch.Tensor:
+        """Features of one level as a ``grid_sample`` input (1, F, r, r, r) (a view of the table)."""
+        r = self.resolutions[level]
+        return self.table[self.offsets[level]:self.offsets[level + 1]].T.reshape(1, self.features, r, r, r)
+
+    def level_weights(self) -> list[float]:
+        w = [1.0] * self.n_levels if self.progress is None else [max(v, 0.0) for v in barf_weights(self.progress, self.n_levels).tolist()]
+        w[0] = 1.0  # the coarsest level is always on
+        return w
 
     def finest_active_resolution(self) -> int:
-        """Resolution of the finest level with a non-zero weight (sets the finite-difference step)."""
-        if self.progress is None:
-            return self.resolutions[-1]
-        w = barf_weights(self.progress, len(self.grids))
-        return self.resolutions[int((w > 0).nonzero().max()) if (w > 0).any() else 0]
+        """Resolution of the finest level with a non-zero weight."""
+        w = self.level_weights()
+        return self.resolutions[max(i for i, v in enumerate(w) if v > 0)]
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        coords = x.reshape(1, -1, 1, 1, 3)  # grid_sample wants (x, y, z) -> (W, H, D) order
-        w = None if self.progress is None else barf_weights(self.progress, len(self.grids)).tolist()
-        w = [1.0] * len(self.grids) if w is None else [max(v, 0.0) for v in w]
-        w[0] = 1.0  # the coarsest level is always on
-        out = []
-        for weight, grid in zip(w, self.grids):
-            if weight == 0.0:
-                out.append(x.new_zeros(x.shape[0], self.features))
-                continue
-            f = F.grid_sample(grid, coords, mode="bilinear", padding_mode="border", align_corners=True)
-            out.append(f.reshape(self.features, -1).T * weight)
-        return torch.cat(out, dim=-1)
+    def forward(self, x: torch.Tensor, jacobian: bool = False):
+        w = self.level_weights()
+        L = max(i for i, v in enumerate(w) if v > 0) + 1  # BARF weights rise coarse to fine: active levels are a prefix
+        P, Fd = x.shape[0], self.features
+        res = self._res[:L]
+        scale = (res - 1).to(x.dtype) * 0.5  # d(vertex units)/dx
+        pos = (x[:, None, :] + 1.0) * scale[:, None]  # (P, L, 3)
+        i0 = torch.minimum(pos.detach().floor().clamp_(min=0), (res - 2).to(x.dtype)[:, None])
+        t = (pos - i0).clamp(0.0, 1.0)  # border padding: clamped coordinates (zero slope outside)
+        i0 = i0.long()
+        base = self._off[:L] + (i0[..., 2] * res + i0[..., 1]) * res + i0[..., 0]  # (P, L)
+        corner = self._corners[:, 0, None] + (self._corners[:, 2, None] * res + self._corners[:, 1, None]) * res  # (8, L)
+        idx = base[:, :, None] + corner.T  # (P, L, 8), corner bits x + 2y + 4z
+        # sparse=True: the table's gradient is a (rows, F) COO list, not a dense (Σ r³, F) tensor per step
+        vals = F.embedding(idx.reshape(-1), self.table, sparse=True).reshape(P, L, 8, Fd)
+        tx, ty, tz = t.unbind(-1)
+        wx, wy, wz = (torch.stack([1 - tt, tt], -1) for tt in (tx, ty, tz))  # (P, L, 2) each
+        lw = torch.tensor(w[:L], dtype=x.dtype, device=x.device)
+        zy = (wz[..., :, None] * wy[..., None, :]).reshape(P, L, 4)
+        if not jacobian:
+            cw = (zy[..., :, None] * (wx * lw[:, None])[..., None, :]).reshape(P, L, 1, 8)
+            feat = torch.matmul(cw, vals).reshape(P, L * Fd)
+            return torch.cat([feat, x.new_zeros(P, (self.n_levels - L) * Fd)], -1) if L < self.n_levels else feat
+        slope = ((pos > 0) & (pos < (res - 1).to(x.dtype)[:, None])).to(x.dtype) * scale[:, None]  # (P, L, 3)
+        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)
+        dx, dy, dz = (sign * slope[..., k, None] for k in range(3))  # (P, L, 2): d(1 − t, t)/dx_k
+        zdy = (wz[..., :, None] * dy[..., None, :]).reshape(P, L, 4)
+        dzy = (dz[..., :, None] * wy[..., None, :]).reshape(P, L, 4)
+        left = torch.stack([zy, zy, zdy, dzy], 2)  # (P, L, 4, 4): (z, y) factor of [w, ∂x w, ∂y w, ∂z w]
+        right = torch.stack([wx, dx, wx, wx], 2) * lw[:, None, None]  # (P, L, 4, 2): x factor
+        cw = (left[..., :, None] * right[..., None, :]).reshape(P, L, 4, 8)
+        out = torch.matmul(cw, vals)  # (P, L, 4, F)
+        feat = out[:, :, 0].reshape(P, L * Fd)
+        jac = out[:, :, 1:].transpose(2, 3).reshape(P, L * Fd, 3)
+        if L < self.n_levels:
+            feat = torch.cat([feat, x.new_zeros(P, (self.n_levels - L) * Fd)], -1)
+            jac = torch.cat([jac, x.new_zeros(P, (self.n_levels - L) * Fd, 3)], 1)
+        return feat, jac

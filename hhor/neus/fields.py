@@ -6,7 +6,8 @@
   faster per sample on CPU and GPU. Its SDF is ``|x| − r₀ + g(x)`` with ``g`` zero at init (geometric init).
 
 Both work in the normalised scene frame (bounding sphere = unit sphere). Normals: analytic (autograd) for the
-MLP; tetrahedral finite differences for the grid (cheap, and no double backward through ``grid_sample``).
+MLP (double backward for the eikonal term); closed form for the grid — the Jacobian of trilinear interpolation
+chained through its one-hidden-layer ReLU MLP (exact, one table read, no double backward).
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ class Field(nn.Module):
 
     ``geometry(x)`` -> sdf (P, 1), feature (P, feature_dim); ``color(x, normal, view_dir, feature, appearance)``
     -> rgb (P, 3) in [0, 1]; ``semantic(feature)`` -> logits (P, 3); ``set_progress(p)`` anneals encodings;
-    ``gradient_mode`` is ``"autograd"`` or ``"finite"``.
+    ``gradient_mode`` is ``"autograd"``, ``"finite"`` or ``"analytic"`` (the backend's own
+    :meth:`geometry_with_gradient`).
     """
 
     gradient_mode = "autograd"
@@ -71,6 +73,10 @@ class Field(nn.Module):
 
     def sdf(self, x: torch.Tensor) -> torch.Tensor:
         return self.geometry(x)[0]
+
+    def geometry_with_gradient(self, x: torch.Tensor, create_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """sdf (P, 1), feature (P, F), ∇sdf (P, 3) at ``x`` (P, 3); differentiable when ``create_graph``."""
+        return sdf_with_gradient(self.geometry, x, self.gradient_mode, self.fd_step(), create_graph)
 
 
 def sdf_with_gradient(geometry: GeometryFn, x: torch.Tensor, mode: str, step: float = 1e-3, create_graph: bool = True):
@@ -155,9 +161,15 @@ class MLPField(Field):
 
 
 class GridField(Field):
-    """Multi-resolution grid + small MLPs: ``f(x) = |x| − r₀ + g([x, grid(x)])``, last layer of ``g`` zero-init."""
+    """Multi-resolution grid + small MLPs: ``f(x) = |x| − r₀ + g([x, grid(x)])``, last layer of ``g`` zero-init.
 
-    gradient_mode = "finite"
+    ``g`` is ``W₂ ReLU(W₁ u + b₁) + b₂`` on ``u = [x, grid(x)]``, so
+    ``∇f = x/|x| + ∂u/∂xᵀ W₁ᵀ (1[W₁u + b₁ > 0] ⊙ W₂[0])`` with ``∂u/∂x = [I; J_grid]`` exactly
+    (:meth:`geometry_with_gradient`); every factor is an ordinary tensor op, so the eikonal term back-propagates
+    through it to the grid and the MLP without a double backward.
+    """
+
+    gradient_mode = "analytic"
 
     def __init__(self, appearance_dim: int = 10, n_levels: int = 8, features: int = 4, base_resolution: int = 16,
                  finest_resolution: int = 128, hidden: int = 64, feature_dim: int = 15, multires_view: int = 4,
@@ -182,6 +194,18 @@ class GridField(Field):
         h = self.sdf_net(torch.cat([x, self.grid(x)], dim=-1))
         sdf = x.norm(dim=-1, keepdim=True) - self.init_radius + h[:, :1]
         return sdf, h[:, 1:]
+
+    def geometry_with_gradient(self, x, create_graph=True):
+        with torch.set_grad_enabled(create_graph and torch.is_grad_enabled()):
+            feat, jac = self.grid(x, jacobian=True)  # (P, G), (P, G, 3)
+            lin1, lin2 = self.sdf_net[0], self.sdf_net[2]
+            z = torch.nn.functional.linear(torch.cat([x, feat], dim=-1), lin1.weight, lin1.bias)
+            h = torch.nn.functional.linear(torch.relu(z), lin2.weight, lin2.bias)
+            norm = x.norm(dim=-1, keepdim=True)
+            sdf = norm - self.init_radius + h[:, :1]
+            v = ((z > 0).to(x.dtype) * lin2.weight[0]) @ lin1.weight  # (P, 3 + G): ∂h₀/∂u
+            grad = v[:, :3] + torch.bmm(v[:, None, 3:], jac)[:, 0] + x / norm.clamp(min=1e-8)
+        return sdf, h[:, 1:], grad
 
     def color(self, x, normal, view_dir, feature, appearance):
         return self.color_net(torch.cat([x, self.view_encoding(view_dir), normal, feature, appearance], dim=-1))

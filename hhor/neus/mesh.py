@@ -14,7 +14,6 @@ import torch
 import trimesh
 from skimage.measure import marching_cubes
 
-from hhor.neus.fields import sdf_with_gradient
 
 
 @torch.no_grad()
@@ -50,7 +49,7 @@ def extract_mesh(renderer, scale_mat: np.ndarray, resolution: int, out_path: str
     colors, labels = [], []
     for i in range(0, len(verts), chunk):
         x = torch.tensor(verts[i:i + chunk], dtype=torch.float32, device=device)
-        _, feature, grad = sdf_with_gradient(field.geometry, x, field.gradient_mode, field.fd_step(), create_graph=False)
+        _, feature, grad = field.geometry_with_gradient(x, create_graph=False)
         normal = torch.nn.functional.normalize(grad, dim=-1)
         code = renderer.appearance.weight.mean(0, keepdim=True).expand(len(x), -1)
         colors.append(field.color(x, normal, -normal, feature.detach(), code).cpu().numpy())

@@ -35,6 +35,20 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     return T
 
 
+def se3_apply(xi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``exp(ξ)·x`` for twists (P, 6) and points (P, 3) -> (P, 3), without forming matrices (same maths as
+    :func:`se3_exp`): ``R x = x + a ω×x + b ω×(ω×x)``, ``t = v + b ω×v + c ω×(ω×v)``."""
+    w, v = xi[..., :3], xi[..., 3:]
+    theta2 = (w * w).sum(-1, keepdim=True)
+    theta = torch.sqrt(theta2 + 1e-12)
+    small = theta2 < 1e-6
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-12))
+    c = torch.where(small, 1.0 / 6 - theta2 / 120, (theta - torch.sin(theta)) / (theta2 * theta + 1e-12))
+    wx, wv = torch.cross(w, x, dim=-1), torch.cross(w, v, dim=-1)
+    return x + a * wx + b * torch.cross(w, wx, dim=-1) + v + b * wv + c * torch.cross(w, wv, dim=-1)
+
+
 class PoseRefinement(nn.Module):
     """Per-frame se(3) corrections (zero-init) applied on the right of camera-to-world: ``c2w · exp(ξ_t)``."""
 

@@ -14,8 +14,8 @@ from torch import nn
 import torch.nn.functional as F
 
 from hhor.neus.deformation import DeformationField, hutchinson_divergence
-from hhor.neus.fields import Field, sdf_with_gradient
-from hhor.neus.sampler import hierarchical_samples, near_far_sphere, transmittance
+from hhor.neus.fields import Field
+from hhor.neus.sampler import hierarchical_samples, near_far_sphere, skip_mask, transmittance
 
 BACKGROUND_LOGITS = (10.0, 0.0, 0.0)  # semantic "colour" of empty space: background
 
@@ -48,13 +48,15 @@ class NeuSRenderer(nn.Module):
     """
 
     def __init__(self, field: Field, n_frames: int, deformation: DeformationField | None = None, variance_init: float = 0.3,
-                 n_samples: int = 64, n_importance: int = 64, up_sample_steps: int = 4):
+                 n_samples: int = 64, n_importance: int = 64, up_sample_steps: int = 4, skip_weight: float = 0.0,
+                 eikonal_fraction: float = 1.0):
         super().__init__()
         self.field, self.deformation = field, deformation
         self.variance = nn.Parameter(torch.tensor(variance_init))
         self.appearance = nn.Embedding(n_frames, field.appearance_dim)
         nn.init.zeros_(self.appearance.weight)
         self.n_samples, self.n_importance, self.up_sample_steps = n_samples, n_importance, up_sample_steps
+        self.skip_weight, self.eikonal_fraction = float(skip_weight), float(eikonal_fraction)
         self.register_buffer("background_logits", torch.tensor(BACKGROUND_LOGITS), persistent=False)
 
     def inv_s(self) -> torch.Tensor:
@@ -68,45 +70,73 @@ class NeuSRenderer(nn.Module):
                 perturb: bool = True, divergence_points: int = 0) -> dict[str, torch.Tensor]:
         """Render rays (R, 3) of frames ``frame_ids`` (R,) (None: mean codes, for frames never trained on).
 
+        Sample skipping (``skip_weight`` > 0, nerfacc-style): the weights of all samples are estimated from the SDF
+        the hierarchical sampler already evaluated at the section ends (:func:`~hhor.neus.sampler.skip_mask`);
+        samples with estimated ``w_i ≤ skip_weight`` (empty space in front of the surface, occluded space behind it)
+        get ``α_i = 0`` and are never evaluated with gradients. The eikonal term is evaluated on a uniformly random fraction
+        ``eikonal_fraction`` of all samples (an unbiased estimate of its mean over all of them).
+
         Returns a dict: ``rgb`` (R, 3), ``opacity`` (R, 1), ``depth`` (R, 1), ``semantic`` logits (R, 3),
-        ``normal`` (R, 3), ``gradients`` (R, n, 3) and ``inside`` (R, n) for the eikonal term, ``weights`` (R, n),
-        and ``divergence`` (D,) with ``divergence_weights`` (D,) when a deformation field is present and
-        ``divergence_points`` > 0.
+        ``normal`` (R, 3), ``gradients`` (E, 3) and ``inside`` (E,) of the eikonal samples, ``weights`` (R, n),
+        ``kept`` (number of samples rendered with gradients), and ``divergence`` (D,) with ``divergence_weights``
+        (D,) when a deformation field is present and ``divergence_points`` > 0.
         """
         R = rays_o.shape[0]
         near, far = near_far_sphere(rays_o, rays_d)
         point_ids = None if frame_ids is None else frame_ids[:, None]
         ids_for = lambda n: None if point_ids is None else point_ids.expand(-1, n).reshape(-1)
         sdf_only = lambda x, n: self.field.geometry(self.warp(x, ids_for(n)))[0]
-        n_total = self.n_samples + self.n_importance
-        z = hierarchical_samples(rays_o, rays_d, near, far, lambda x: sdf_only(x, x.shape[0] // R), self.n_samples,
-                                 self.n_importance, self.up_sample_steps, perturb)
+        z, z_sdf = hierarchical_samples(rays_o, rays_d, near, far, lambda x: sdf_only(x, x.shape[0] // R), self.n_samples,
+                                        self.n_importance, self.up_sample_steps, perturb, return_sdf=True)
+        n_total = z.shape[1]
         dists = torch.cat([z[:, 1:] - z[:, :-1], ((far - near) / self.n_samples).expand(R, 1)], -1)
         mid = z + dists * 0.5
         pts = (rays_o[:, None] + rays_d[:, None] * mid[..., None]).reshape(-1, 3)
         pids = ids_for(n_total)
-        canonical = self.warp(pts, pids)
-        # ∇f is taken in the canonical frame: the warp is near-rigid (mm / degree slip), so its Jacobian is left out
-        sdf, feature, grad = sdf_with_gradient(self.field.geometry, canonical, self.field.gradient_mode, self.field.fd_step(),
-                                               create_graph=self.training)
         dirs = rays_d[:, None].expand(-1, n_total, -1).reshape(-1, 3)
-        normal = F.normalize(grad, dim=-1)
-        code = self.appearance.weight.mean(0, keepdim=True).expand(pts.shape[0], -1) if pids is None else self.appearance(pids)
-        rgb = self.field.color(canonical, normal, dirs, feature, code).reshape(R, n_total, 3)
-        logits = self.field.semantic(feature).reshape(R, n_total, 3)
-        cos = (dirs * grad).sum(-1).reshape(R, n_total)
-        alpha = neus_alpha(sdf.reshape(R, n_total), cos, dists, self.inv_s(), cos_anneal_ratio)
-        weights = volume_weights(alpha)
+        inv_s = self.inv_s()
+        differentiable = self.training and torch.is_grad_enabled()
+        if self.skip_weight > 0:
+            if z_sdf is None:
+                with torch.no_grad():
+                    z_sdf = sdf_only((rays_o[:, None] + rays_d[:, None] * z[..., None]).reshape(-1, 3), n_total).reshape(R, n_total)
+            keep = skip_mask(z_sdf, float(inv_s.detach()), self.skip_weight).reshape(-1)
+        else:
+            keep = torch.ones(R * n_total, dtype=torch.bool, device=pts.device)
+        if differentiable and self.eikonal_fraction < 1:
+            eik = torch.rand(R * n_total, device=pts.device) < self.eikonal_fraction
+        else:
+            eik = keep
+        idx = (keep | eik).nonzero()[:, 0]
+        canonical = self.warp(pts[idx], None if pids is None else pids[idx])
+        # ∇f is taken in the canonical frame: the warp is near-rigid (mm / degree slip), so its Jacobian is left out
+        sdf, feature, grad = self.field.geometry_with_gradient(canonical, create_graph=differentiable)
+        sub_keep, sub_eik = keep[idx], eik[idx]
+        ki = idx[sub_keep]
+        eik_grad, eik_pts = grad[sub_eik], pts[idx[sub_eik]]
+        canonical, sdf, feature, grad_k = canonical[sub_keep], sdf[sub_keep], feature[sub_keep], grad[sub_keep]
+        dirs_k = dirs[ki]
+        normal = F.normalize(grad_k, dim=-1)
+        code = self.appearance.weight.mean(0, keepdim=True).expand(len(ki), -1) if pids is None else self.appearance(pids[ki])
+        rgb = self.field.color(canonical, normal, dirs_k, feature, code)
+        logits = self.field.semantic(feature)
+        alpha_k = neus_alpha(sdf[:, 0], (dirs_k * grad_k).sum(-1), dists.reshape(-1)[ki], inv_s, cos_anneal_ratio)
+        alpha = torch.zeros(R * n_total, dtype=alpha_k.dtype, device=alpha_k.device).index_copy(0, ki, alpha_k)
+        weights = volume_weights(alpha.reshape(R, n_total))
+        w_k = weights.reshape(-1)[ki][:, None]
+        ray = ki // n_total
+        composite = lambda v: torch.zeros(R, v.shape[1], dtype=v.dtype, device=v.device).index_add(0, ray, w_k * v)
         opacity = weights.sum(-1, keepdim=True)
         out = {
-            "rgb": (weights[..., None] * rgb).sum(1),
+            "rgb": composite(rgb),
             "opacity": opacity,
             "depth": (weights * mid).sum(-1, keepdim=True),
-            "semantic": (weights[..., None] * logits).sum(1) + (1.0 - opacity) * self.background_logits,
-            "normal": (weights[..., None] * normal.reshape(R, n_total, 3)).sum(1),
-            "gradients": grad.reshape(R, n_total, 3),
-            "inside": (pts.reshape(R, n_total, 3).norm(dim=-1) < 1.0).float(),
+            "semantic": composite(logits) + (1.0 - opacity) * self.background_logits,
+            "normal": composite(normal),
+            "gradients": eik_grad,
+            "inside": (eik_pts.norm(dim=-1) < 1.0).float(),
             "weights": weights,
+            "kept": len(ki),
         }
         if self.deformation is not None and divergence_points > 0 and pids is not None:
             pick = torch.randint(pts.shape[0], (min(divergence_points, pts.shape[0]),), device=pts.device)

@@ -73,6 +73,26 @@ def upsample_weights(rays_o, rays_d, z: torch.Tensor, sdf: torch.Tensor, inv_s: 
     return alpha * transmittance(alpha)
 
 
+def skip_mask(z_sdf: torch.Tensor, inv_s: float, threshold: float) -> torch.Tensor:
+    """Samples worth rendering, from the SDF at the section ends (no extra field evaluation), (R, n) -> (R, n) bool.
+
+    Section ``i`` = [z_i, z_{i+1}] (the last section reuses the previous one's estimate). Opacity from the end-point
+    SDFs (NeuS's discrete formula) ``α̂_i = (Φ_s(f_i) − Φ_s(f_{i+1}))⁺ / Φ_s(f_i)`` gives the transmittance
+    ``T̂``; the weight estimate uses the unsigned ``|Φ_s(f_i) − Φ_s(f_{i+1})| / max(Φ_s(f_i), Φ_s(f_{i+1}))``
+    (exiting sections also get opacity while NeuS's cos annealing is on), dilated by one sample each side;
+    samples with ``T̂ · α̂ ≤ threshold`` are skipped (nerfacc-style).
+    """
+    phi = torch.sigmoid(z_sdf * inv_s)
+    prev, nxt = phi[:, :-1], phi[:, 1:]
+    signed = ((prev - nxt) / (prev + 1e-6)).clamp(0.0, 1.0)
+    unsigned = ((prev - nxt).abs() / (torch.maximum(prev, nxt) + 1e-6)).clamp(0.0, 1.0)
+    signed = torch.cat([signed, signed[:, -1:]], -1)
+    unsigned = torch.cat([unsigned, unsigned[:, -1:]], -1)
+    w = transmittance(signed) * unsigned
+    w = torch.nn.functional.max_pool1d(w[:, None], 3, stride=1, padding=1)[:, 0]
+    return w > threshold
+
+
 def transmittance(alpha: torch.Tensor) -> torch.Tensor:
     """Exclusive transmittance ``T_i = Π_{j<i} (1 − α_j)`` (R, n) -> (R, n)."""
     ones = torch.ones_like(alpha[:, :1])
@@ -81,15 +101,16 @@ def transmittance(alpha: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def hierarchical_samples(rays_o, rays_d, near, far, sdf_fn, n_samples: int, n_importance: int, up_sample_steps: int,
-                         perturb: bool) -> torch.Tensor:
+                         perturb: bool, return_sdf: bool = False):
     """NeuS hierarchical sampling: ``n_samples`` stratified depths, then ``up_sample_steps`` rounds each adding
     ``n_importance / steps`` depths drawn from :func:`upsample_weights` with ``inv_s = 64·2^i``.
 
-    ``sdf_fn`` maps points (P, 3) -> (P, 1). Returns sorted depths (R, n_samples + n_importance).
+    ``sdf_fn`` maps points (P, 3) -> (P, 1). Returns sorted depths (R, n_samples + n_importance), and with
+    ``return_sdf`` also the SDF at those depths (R, n), or None if there was no up-sampling.
     """
     z = stratified_samples(near, far, n_samples, perturb)
     if n_importance == 0 or up_sample_steps == 0:
-        return z
+        return (z, None) if return_sdf else z
     R = z.shape[0]
     sdf = sdf_fn((rays_o[:, None] + rays_d[:, None] * z[..., None]).reshape(-1, 3)).reshape(R, -1)
     per_step = n_importance // up_sample_steps
@@ -99,7 +120,7 @@ def hierarchical_samples(rays_o, rays_d, near, far, sdf_fn, n_samples: int, n_im
         new_sdf = sdf_fn((rays_o[:, None] + rays_d[:, None] * new_z[..., None]).reshape(-1, 3)).reshape(R, -1)
         z, order = torch.sort(torch.cat([z, new_z], -1), -1)
         sdf = torch.gather(torch.cat([sdf, new_sdf], -1), 1, order)
-    return z
+    return (z, sdf) if return_sdf else z
 
 
 class GuidedRaySampler:

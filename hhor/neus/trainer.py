@@ -27,6 +27,7 @@ from hhor.neus import losses
 from hhor.neus.data import Scene, load_scene, pixel_rays
 from hhor.neus.deformation import DeformationField
 from hhor.neus.fields import make_field
+from hhor.neus.optim import RowSparseAdam
 from hhor.neus.poses import PoseRefinement
 from hhor.neus.renderer import NeuSRenderer
 from hhor.neus.sampler import GuidedRaySampler
@@ -60,7 +61,7 @@ def pick_device(name: str) -> torch.device:
 
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
     """Peak signal-to-noise ratio of images in [0, 1]."""
-    return float(-10.0 * torch.log10(((a - b) ** 2).mean().clamp(min=1e-10)))
+    return float(-10.0 * torch.log10(((a.detach() - b.detach()) ** 2).mean().clamp(min=1e-10)))
 
 
 class Trainer:
@@ -77,16 +78,17 @@ class Trainer:
         field = make_field(cfg.backend)
         deformation = DeformationField(n) if self.variant.deformation else None
         self.model = NeuSRenderer(field, n, deformation, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
-                                  up_sample_steps=cfg.up_sample_steps).to(self.device)
+                                  up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
+                                  eikonal_fraction=cfg.eikonal_fraction).to(self.device)
         self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
-        grid_params = [p for name, p in self.model.named_parameters() if ".grids." in name]
+        grid_params = [p for name, p in self.model.named_parameters() if name.endswith("grid.table")]
         grid_ids = {id(p) for p in grid_params}
         groups = [{"params": [p for p in self.model.parameters() if id(p) not in grid_ids], "lr": cfg.lr, "name": "net"}]
         if grid_params:
-            groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid"})
+            groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid", "row_sparse": True})
         if self.poses is not None:
             groups.append({"params": list(self.poses.parameters()), "lr": cfg.pose_lr, "name": "pose"})
-        self.optimizer = torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+        self.optimizer = RowSparseAdam(groups, betas=(0.9, 0.99), eps=1e-15)
         self.base_lrs = [g["lr"] for g in groups]
         train_labels = scene.labels[scene.train_ids].numpy()
         start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
@@ -153,7 +155,8 @@ class Trainer:
         stats = {k: float(v.detach()) for k, v in terms.items()}
         stats["loss"] = float(loss.detach())
         stats["psnr"] = psnr(out["rgb"][mask[:, 0] > 0], rgb[mask[:, 0] > 0]) if mask.sum() > 0 else float("nan")
-        stats["s"] = float(self.model.inv_s())
+        stats["s"] = float(self.model.inv_s().detach())
+        stats["kept"] = out["kept"] / max(out["weights"].numel(), 1)  # fraction of samples rendered with gradients
         return stats
 
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:

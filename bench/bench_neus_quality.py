@@ -1,0 +1,91 @@
+"""Object Chamfer and held-out PSNR of NeuS trained with GT cameras and GT semantic maps, per object and variant.
+
+    python bench/bench_neus_quality.py [--objects orange bottle] [--variants ours] [--profile default]
+        [--root data/realism/own] [--work results/bench_neus_quality] [--set key=value ...]
+
+For each object of ``--root`` (a synthetic capture with ``gt/`` and ``gt_mesh.ply``): extract frames, write the
+GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/config.yaml + the profile, then
+``--set`` overrides), extract the mesh, keep the faces whose three vertices are labelled object (2), and compare with
+``gt_mesh.ply`` (the object at its grasp pose, hand-canonical frame, metres) by :func:`hhor.eval.geometry.mesh_chamfer`
+— symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling.
+Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
+held-out PSNR on the object+hand mask. Work directories are reused (training resumes from its checkpoint).
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import trimesh
+import yaml
+
+from hhor.config import NeusConfig, section
+from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
+from hhor.frames import extract_frames
+from hhor.neus.data import write_groundtruth_cameras
+from hhor.neus.mesh import mesh_from_checkpoint
+from hhor.neus.trainer import train_variant
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def neus_config(profile: str, overrides: list[str]) -> NeusConfig:
+    values = dict(yaml.safe_load((REPO / "config/config.yaml").read_text())["neus"])
+    if profile != "default":
+        values.update((yaml.safe_load((REPO / f"config/profiles/{profile}.yaml").read_text()) or {}).get("neus", {}))
+    for kv in overrides:
+        key, value = kv.split("=", 1)
+        values[key] = yaml.safe_load(value)
+    return section(NeusConfig, values, "neus")
+
+
+def object_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Faces of ``mesh`` whose vertices all carry the object label (2)."""
+    label = mesh.vertex_attributes["label"]
+    return trimesh.Trimesh(mesh.vertices, mesh.faces[(label[mesh.faces] == 2).all(1)], process=False)
+
+
+def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) -> dict:
+    frames, cameras = work / "frames", work / "cameras_gt"
+    if not (frames / "frames.json").is_file():
+        extract_frames(capture, frames)
+    if not (cameras / "cameras_sphere.npz").is_file():
+        write_groundtruth_cameras(capture, frames, cameras)
+    out = work / variant
+    w0, c0 = time.perf_counter(), time.process_time()
+    metrics = train_variant(frames, cameras, capture / "gt" / "semantic.npz", out, variant, cfg, threads=threads)
+    mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    gt = trimesh.load(capture / "gt_mesh.ply", process=False)
+    part = object_part(mesh)
+    cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
+    row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
+           "pct_diag": 100 * cd / bbox_diagonal(gt), "holdout_psnr": metrics["holdout_psnr_fg"], "iterations": metrics["iterations"]}
+    (out / "quality.json").write_text(json.dumps(row, indent=1))
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--objects", nargs="+", default=["orange"])
+    ap.add_argument("--variants", nargs="+", default=["ours"])
+    ap.add_argument("--profile", default="default")
+    ap.add_argument("--root", default="data/realism/own")
+    ap.add_argument("--work", default="results/bench_neus_quality")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="neus config overrides")
+    args = ap.parse_args()
+    cfg = neus_config(args.profile, args.set)
+    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads)
+            for obj in args.objects for variant in args.variants]
+    print(f"profile {args.profile}  overrides {' '.join(args.set) or '-'}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'PSNR':>6s}")
+    for r in rows:
+        psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
+        print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
+              f"{r['pct_diag']:7.2f} {psnr:6.2f}")
+
+
+if __name__ == "__main__":
+    main()

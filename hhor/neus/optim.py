@@ -1,0 +1,83 @@
+"""Adam with row-sparse updates for feature tables (Instant-NGP: "skip Adam updates of entries whose gradient is
+exactly 0").
+
+A grid table (N, F) gets a gradient only on the vertices that some sample's trilinear interpolation read; a dense
+Adam step would still read and write all N rows (and keep moving untouched rows by their decaying momentum). Here a
+group with ``row_sparse=True`` updates only the rows with a non-zero gradient, each with its own step count for the
+bias correction, so a row first touched late starts like a fresh Adam. Other groups are plain Adam (same formula). A sparse COO gradient (``F.embedding(..., sparse=True)``, uncoalesced)
+is summed into a scratch table row by row, so a step costs O(rows read), not O(table size).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+class RowSparseAdam(torch.optim.Optimizer):
+    """Adam; groups with ``row_sparse=True`` (2-D parameters) update only rows whose gradient is non-zero.
+
+    Update of a row with gradient ``g`` at its ``k``-th touch: ``m ← β₁m + (1−β₁)g``, ``v ← β₂v + (1−β₂)g²``,
+    ``p ← p − lr · (m / (1−β₁ᵏ)) / (sqrt(v / (1−β₂ᵏ)) + ε)``.
+    """
+
+    def __init__(self, params, lr: float = 1e-3, betas=(0.9, 0.99), eps: float = 1e-15):
+        super().__init__(params, {"lr": lr, "betas": betas, "eps": eps, "row_sparse": False})
+        self._scratch: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # not in the state dict: zero between steps
+
+    def _touched_rows(self, p: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Rows with a gradient and their summed gradient (K,), (K, F)."""
+        if not g.is_sparse:
+            rows = g.ne(0).any(dim=1).nonzero()[:, 0]
+            return rows, g.index_select(0, rows)
+        if id(p) not in self._scratch:
+            self._scratch[id(p)] = (torch.zeros_like(p), torch.zeros(p.shape[0], dtype=torch.bool, device=p.device))
+        acc, touched = self._scratch[id(p)]
+        ind, val = g._indices()[0], g._values().reshape(-1, p.shape[1])
+        acc.index_add_(0, ind, val)
+        touched[ind] = True
+        rows = touched.nonzero()[:, 0]
+        touched[rows] = False
+        gr = acc.index_select(0, rows)
+        acc.index_fill_(0, rows, 0.0)
+        return rows, gr
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        for group in self.param_groups:
+            b1, b2 = group["betas"]
+            lr, eps = group["lr"], group["eps"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                g = p.grad
+                if g.is_sparse and not group["row_sparse"]:
+                    raise ValueError("RowSparseAdam: a sparse gradient needs a group with row_sparse=True")
+                state = self.state[p]
+                if group["row_sparse"]:
+                    if not state:  # one (N, 2F + 1) table [m | v | step] per parameter: one gather + one scatter per step
+                        state["rows"] = torch.zeros(p.shape[0], 2 * p.shape[1] + 1, dtype=p.dtype, device=p.device)
+                    rows, gr = self._touched_rows(p, g)
+                    if rows.numel() == 0:
+                        continue
+                    Fd = p.shape[1]
+                    st = state["rows"].index_select(0, rows)
+                    mr, vr, kr = st[:, :Fd], st[:, Fd:2 * Fd], st[:, 2 * Fd:]
+                    mr.mul_(b1).add_(gr, alpha=1 - b1)
+                    vr.mul_(b2).addcmul_(gr, gr, value=1 - b2)
+                    kr.add_(1.0)
+                    state["rows"].index_copy_(0, rows, st)
+                    denom = (vr / (1 - b2**kr)).sqrt_().add_(eps)
+                    p.index_add_(0, rows, mr / (1 - b1**kr) / denom, alpha=-lr)
+                    continue
+                if not state:
+                    state["exp_avg"] = torch.zeros_like(p)
+                    state["exp_avg_sq"] = torch.zeros_like(p)
+                    state["step"] = torch.zeros((), dtype=torch.int32)
+                m, v, k = state["exp_avg"], state["exp_avg_sq"], state["step"]
+                k += 1
+                kk = int(k)
+                m.mul_(b1).add_(g, alpha=1 - b1)
+                v.mul_(b2).addcmul_(g, g, value=1 - b2)
+                denom = (v / (1 - b2**kk)).sqrt_().add_(eps)
+                p.addcdiv_(m, denom, value=-lr / (1 - b1**kk))
+        return None
