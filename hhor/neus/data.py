@@ -22,7 +22,9 @@ import numpy as np
 import torch
 import trimesh
 
+from hhor.capture.groundtruth import at_frames, load_ground_truth
 from hhor.frames import load_frames
+from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image
 
 
@@ -49,28 +51,13 @@ class Scene:
         return int(self.images.shape[1]), int(self.images.shape[2])
 
 
-def sphere_from_points(points: np.ndarray, margin: float = 1.1) -> np.ndarray:
-    """``scale_mat`` (4, 4) of the sphere centred on the bbox centre of ``points`` (P, 3) with radius
-    ``margin · max_p ‖p − c‖`` (the Euclidean norm — not the released code's ``|Σ(x − o)|``)."""
-    centre = (points.min(0) + points.max(0)) / 2
-    radius = margin * np.linalg.norm(points - centre, axis=1).max()
-    S = np.diag([radius, radius, radius, 1.0])
-    S[:3, 3] = centre
-    return S
-
-
-def write_cameras(out_dir: str | Path, K: np.ndarray, w2c: np.ndarray, scale_mat: np.ndarray) -> None:
-    """Write ``cameras.npz`` and ``cameras_sphere.npz`` (layouts in the module docstring) into ``out_dir``."""
+def write_cameras(out_dir: str | Path, K: np.ndarray, w2c: np.ndarray, points: np.ndarray, margin: float) -> None:
+    """Write ``cameras.npz`` and ``cameras_sphere.npz`` (the tracking stage's layouts, :mod:`hhor.hand.export`)
+    for cameras ``w2c`` (N, 4, 4), with the bounding sphere of ``points`` (P, 3) enlarged by ``margin``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     np.savez(out_dir / "cameras.npz", K=K, w2c=w2c)
-    K4 = np.eye(4)
-    K4[:3, :3] = K
-    sphere = {}
-    for i, T in enumerate(w2c):
-        sphere[f"world_mat_{i}"] = K4 @ T
-        sphere[f"scale_mat_{i}"] = scale_mat
-    np.savez(out_dir / "cameras_sphere.npz", **sphere)
+    np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(K, w2c, *bounding_sphere(points, margin)))
 
 
 def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, out_dir: str | Path, margin: float = 1.15) -> None:
@@ -79,17 +66,13 @@ def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, o
     The bounding sphere encloses the GT hand keypoints and the GT object mesh (hand-canonical frame) × ``margin``.
     """
     capture_dir = Path(capture_dir)
-    gt_path = capture_dir / "gt" / "capture.npz"
-    if not gt_path.is_file():
-        raise FileNotFoundError(f"{gt_path} does not exist: neus.cameras 'groundtruth' needs a synthetic capture")
-    gt = np.load(gt_path)
-    idx = np.asarray(json.loads((Path(frames_dir) / "frames.json").read_text())["source_indices"])
-    w2c = gt["w2c"][idx]
+    gt = load_ground_truth(capture_dir)
+    idx = json.loads((Path(frames_dir) / "frames.json").read_text())["source_indices"]
     c2w = np.linalg.inv(gt["w2c"])
     keypoints = np.einsum("tij,tkj->tki", c2w[:, :3, :3], gt["keypoints_3d"]) + c2w[:, None, :3, 3]
     mesh = trimesh.load(capture_dir / "gt_mesh.ply", process=False)
-    scale_mat = sphere_from_points(np.concatenate([keypoints.reshape(-1, 3), np.asarray(mesh.vertices)]), margin)
-    write_cameras(out_dir, gt["K"], w2c, scale_mat)
+    points = np.concatenate([keypoints.reshape(-1, 3), np.asarray(mesh.vertices)])
+    write_cameras(out_dir, gt["K"], at_frames(gt, idx, str(capture_dir))["w2c"], points, margin)
 
 
 def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> np.ndarray:
