@@ -33,10 +33,11 @@ def main() -> None:
     for recipe in args.recipes:
         source = recipe if Path(recipe).suffix else f"procedural:{recipe}"
         out = Path(args.out) / args.hand_mesh / Path(recipe).stem.replace("model", Path(recipe).parent.name)
-        t0 = time.perf_counter()
+        render_s = float("nan")  # nan: an earlier run's capture was reused
         if not (out / "video.mp4").is_file():
+            t0 = time.perf_counter()
             synthesize_capture(source, out, cfg)
-        render_s = time.perf_counter() - t0
+            render_s = time.perf_counter() - t0
         frames = np.stack([f for i, f in iter_frames(out / "video.mp4") if i % args.every == 0])
         gt = np.load(out / "gt" / "capture.npz")
         det = detect_mediapipe(frames, "right", retry_crop=False)
