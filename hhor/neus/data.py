@@ -88,7 +88,7 @@ def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tup
         missing = [str(f) for f in files if not f.is_file()]
         if missing:
             raise FileNotFoundError(f"semantic map {missing[0]} does not exist ({len(missing)} of {n_frames} missing)")
-        labels = np.stack([read_image(f)[..., 0] if read_image(f).ndim == 3 else read_image(f) for f in files]).astype(np.uint8)
+        labels = np.stack([read_image(f)[..., 0] for f in files]).astype(np.uint8)  # read_image gives RGB
     if labels.shape != (n_frames, *hw):
         raise ValueError(f"semantic maps {source} have shape {labels.shape}, expected {(n_frames, *hw)}")
     if labels.max() > 2:
