@@ -38,7 +38,7 @@ def main() -> None:
             t0 = time.perf_counter()
             synthesize_capture(source, out, cfg)
             render_s = time.perf_counter() - t0
-        frames = np.stack([f for i, f in iter_frames(out / "video.mp4") if i % args.every == 0])
+        frames = np.stack([f for _, f in iter_frames(out / "video.mp4", keep=lambda i: i % args.every == 0)])
         gt = np.load(out / "gt" / "capture.npz")
         det = detect_mediapipe(frames, "right", retry_crop=False)
         err = np.linalg.norm(det.keypoints - gt["keypoints_2d"][:: args.every], axis=2)[det.detected]

@@ -73,12 +73,12 @@ def extract_frames(capture_dir: str | Path, out_dir: str | Path, cfg: FramesConf
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "images").mkdir(parents=True)
     kept, previews = [], []
-    for index, rgb in tqdm(iter_frames(files.video), total=info.frame_count, desc=f"frames {files.video.parent.name}", unit="frame"):
-        if index in wanted:
-            image = _resize(rgb, cfg.scale)
-            write_image(tmp / "images" / f"{len(kept):06d}.png", image)
-            kept.append(index)
-            previews.append(image)
+    frames = iter_frames(files.video, keep=wanted.__contains__)
+    for index, rgb in tqdm(frames, total=len(wanted), desc=f"frames {files.video.parent.name}", unit="frame"):
+        image = _resize(rgb, cfg.scale)
+        write_image(tmp / "images" / f"{len(kept):06d}.png", image)
+        kept.append(index)
+        previews.append(image)
     if not kept:
         shutil.rmtree(tmp)
         raise ValueError(f"video {files.video} yielded no decodable frames")

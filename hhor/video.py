@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -71,16 +71,20 @@ def open_video(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
     return cap, info
 
 
-def iter_frames(path: str | Path) -> Iterator[tuple[int, np.ndarray]]:
-    """Yield ``(index, rgb (H, W, 3) uint8)`` for every decodable frame of a video."""
+def iter_frames(path: str | Path, keep: Callable[[int], bool] = lambda index: True) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(index, rgb (H, W, 3) uint8)`` for the decodable frames of a video whose index passes ``keep``.
+
+    Frames that are not kept are only grabbed, not retrieved or converted to RGB.
+    """
     cap, _ = open_video(path)
     try:
         index = 0
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            yield index, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        while cap.grab():
+            if keep(index):
+                ok, bgr = cap.retrieve()
+                if not ok:
+                    break
+                yield index, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
             index += 1
     finally:
         cap.release()

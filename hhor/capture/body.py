@@ -18,7 +18,9 @@ def skin_albedo(points: np.ndarray, face_index: np.ndarray, barycentric: np.ndar
     return np.clip(rgb, 0, 1).astype(np.float32)
 
 
-def make_forearm(length: float = 0.32, wrist_radius: float = (0.029, 0.021), elbow_radius: float = (0.040, 0.033), sections: int = 48) -> trimesh.Trimesh:
+def make_forearm(
+    length: float = 0.32, wrist_radius: tuple[float, float] = (0.029, 0.021), elbow_radius: tuple[float, float] = (0.040, 0.033), sections: int = 48
+) -> trimesh.Trimesh:
     """A closed forearm from just inside the wrist (y = +0.01) down the -y axis, elliptical in x/z.
 
     Args:
