@@ -7,6 +7,10 @@ Columns: ``id`` (slug used in paths), ``name``, ``subset`` (daily | sculpture), 
 * a mesh file (``.obj``, ``.ply``, ``.glb``, ``.gltf``) — a synthetic capture is rendered from that mesh;
 * a directory — a real capture (``video.mp4|MOV``, ``bg.jpg|png``, optional ``gt_mesh.*``), used as is.
 
+An optional column ``overrides`` changes config values for that object only, as ``section.key=value`` entries
+separated by ``;`` (values in YAML), e.g. ``neus.iterations=2000; masks.grow_px=40``. The ``dataset`` section is
+global and cannot be overridden per object.
+
 Relative paths are taken from the working directory (the project root when run by Snakemake).
 """
 
@@ -16,8 +20,11 @@ import re
 from pathlib import Path
 
 import pandas as pd
+import yaml
 
-COLUMNS = ("id", "name", "subset", "has_gt", "source")
+from hhor.config import ConfigError, stage_config
+
+COLUMNS = ("id", "name", "subset", "has_gt", "source")  # required; ``overrides`` is optional
 SUBSETS = ("daily", "sculpture")
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
 _ID = re.compile(r"^[a-z0-9][a-z0-9_]*$")
@@ -58,6 +65,7 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
             raise ValueError(f"{where}: subset must be one of {', '.join(SUBSETS)}, got {row.subset!r}")
         if row.has_gt.lower() not in ("true", "false"):
             raise ValueError(f"{where}: has_gt must be true or false, got {row.has_gt!r}")
+        parse_overrides(getattr(row, "overrides", ""), where)
         kind = source_kind(row.source)
         if kind == "mesh" and not Path(row.source).is_file():
             raise ValueError(f"{where}: mesh file {row.source} does not exist")
@@ -67,4 +75,33 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
     if dup:
         raise ValueError(f"objects sheet {path}: duplicate id(s) {', '.join(dup)}")
     df["has_gt"] = df["has_gt"].str.lower() == "true"
+    if "overrides" not in df.columns:
+        df["overrides"] = ""
     return df.set_index("id", drop=False)
+
+
+def parse_overrides(text: str, where: str = "overrides") -> dict[str, dict]:
+    """``'neus.iterations=2000; masks.grow_px=40'`` -> ``{'neus': {'iterations': 2000}, 'masks': {'grow_px': 40}}``.
+
+    Each key and value is checked against the typed config (:mod:`hhor.config`); a bad entry raises ValueError
+    starting with ``where``.
+    """
+    result: dict[str, dict] = {}
+    for entry in filter(None, (e.strip() for e in (text or "").split(";"))):
+        key, sep, value = entry.partition("=")
+        name, dot, field = key.strip().partition(".")
+        if not sep or not dot or not field:
+            raise ValueError(f"{where}: override {entry!r} is not of the form section.key=value")
+        try:
+            parsed = yaml.safe_load(value)
+            stage_config({name: {field: parsed}}, name)
+        except (ConfigError, yaml.YAMLError) as err:
+            raise ValueError(f"{where}: override {entry!r}: {err}") from None
+        result.setdefault(name, {})[field] = parsed
+    return result
+
+
+def object_section(config: dict, sheet: pd.DataFrame, obj: str, name: str) -> dict:
+    """Config section ``name`` (a plain dict) with object ``obj``'s overrides from the sheet applied."""
+    overrides = parse_overrides(sheet.loc[obj, "overrides"], f"object {obj!r}")
+    return {**config.get(name, {}), **overrides.get(name, {})}

@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from hhor.dataset import is_synthetic, load_objects_sheet, source_kind
+from hhor.dataset import is_synthetic, load_objects_sheet, object_section, parse_overrides, source_kind
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "id\tname\tsubset\thas_gt\tsource\n"
@@ -65,3 +65,38 @@ def test_real_capture_directory_row(tmp_path):
     sheet.write_text(HEADER + f"mine\tMine\tdaily\tfalse\t{cap}\n")
     df = load_objects_sheet(sheet)
     assert not is_synthetic(df.loc["mine", "source"]) and df.loc["mine", "has_gt"] == False  # noqa: E712
+
+
+def test_per_object_overrides_are_typed_and_applied(tmp_path):
+    sheet = tmp_path / "objects.tsv"
+    sheet.write_text(HEADER.rstrip("\n") + "\toverrides\n"
+                     + "a\tA\tdaily\tfalse\tprocedural:orange\tneus.iterations=2000; masks.grow_px=40\n"
+                     + "b\tB\tdaily\tfalse\tprocedural:orange\t\n")
+    df = load_objects_sheet(sheet)
+    config = {"neus": {"iterations": 1000, "batch_rays": 512}, "masks": {"grow_px": 80}}
+    assert object_section(config, df, "a", "neus") == {"iterations": 2000, "batch_rays": 512}
+    assert object_section(config, df, "a", "masks") == {"grow_px": 40}
+    assert object_section(config, df, "b", "neus") == config["neus"]
+    assert config["neus"]["iterations"] == 1000  # the shared config is not modified
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ("neus.iters=3", "config key 'neus.iters' is unknown"),
+        ("neus.iterations=many", "must be int"),
+        ("dataset.only=[a]", "no config section 'dataset'"),
+        ("iterations=3", "not of the form section.key=value"),
+    ],
+)
+def test_bad_overrides_name_the_row(tmp_path, overrides, message):
+    sheet = tmp_path / "objects.tsv"
+    sheet.write_text(HEADER.rstrip("\n") + "\toverrides\n" + f"a\tA\tdaily\tfalse\tprocedural:orange\t{overrides}\n")
+    with pytest.raises(ValueError, match=rf"objects.tsv, line 2 .*{message}"):
+        load_objects_sheet(sheet)
+
+
+def test_sheet_without_overrides_column_gets_empty_ones():
+    sheet = load_objects_sheet(ROOT / "config" / "objects.tsv")
+    assert (sheet["overrides"] == "").all()
+    assert parse_overrides("") == {}

@@ -16,8 +16,8 @@ rule synthesize_capture:
         ),
     params:
         source=lambda wc: SHEET.loc[wc.syn, "source"],
-        synthesize=config["synthesize"],
-        hand=config["hand"],
+        synthesize=params_of("synthesize"),
+        hand=params_of("hand"),
     log:
         "logs/synthesize_capture/{syn}.log",
     benchmark:

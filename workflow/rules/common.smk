@@ -3,7 +3,7 @@ import re
 
 from snakemake.utils import validate
 
-from hhor.dataset import is_synthetic, load_objects_sheet
+from hhor.dataset import is_synthetic, load_objects_sheet, object_section
 
 
 validate(config, schema="../schemas/config.schema.yaml")
@@ -44,3 +44,13 @@ def capture_inputs(wildcards):
 
     files = find_capture_files(capture_dir(wildcards.obj))
     return {"video": str(files.video), "bg": str(files.background)}
+
+
+def object_config(obj, name):
+    """Config section ``name`` for object ``obj``: config.yaml (+ profiles) with the sheet's per-object overrides."""
+    return object_section(config, SHEET, obj, name)
+
+
+def params_of(name):
+    """Params function giving a rule the object's config section ``name`` (so an override reruns that object only)."""
+    return lambda wc: object_config(wc.obj if hasattr(wc, "obj") else wc.syn, name)

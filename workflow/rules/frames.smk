@@ -8,7 +8,7 @@ rule extract_frames:
         directory("results/{obj}/frames"),
     params:
         capture_dir=lambda wc: capture_dir(wc.obj),
-        frames=config["frames"],
+        frames=params_of("frames"),
     log:
         "logs/extract_frames/{obj}.log",
     threads: 1

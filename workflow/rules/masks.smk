@@ -4,7 +4,7 @@
 def masks_inputs(wildcards):
     """Frames, plus the hand fit (masks.source estimated) and the GT labels of synthetic captures."""
     inputs = {"frames": f"results/{wildcards.obj}/frames"}
-    if config["masks"].get("source", "estimated") == "estimated":
+    if object_config(wildcards.obj, "masks")["source"] == "estimated":
         inputs["fit"] = f"results/{wildcards.obj}/hand/fit.npz"
     if is_synthetic(SHEET.loc[wildcards.obj, "source"]):
         inputs["semantic"] = f"{capture_dir(wildcards.obj)}/gt/semantic.npz"
@@ -20,8 +20,8 @@ rule make_masks:
         overlay=report("results/{obj}/masks/overlay.jpg", category="Masks", subcategory="{obj}"),
     params:
         capture_dir=lambda wc: capture_dir(wc.obj),
-        masks=config["masks"],
-        hand=config["hand"],
+        masks=params_of("masks"),
+        hand=params_of("hand"),
     log:
         "logs/make_masks/{obj}.log",
     benchmark:

@@ -9,13 +9,13 @@ wildcard_constraints:
 
 def neus_cameras(wildcards):
     """Camera directory of an object: GT (synthetic captures) or the tracking stage's output."""
-    if config["neus"]["cameras"] == "tracked":
+    if object_config(wildcards.obj, "neus")["cameras"] == "tracked":
         return f"results/{wildcards.obj}/hand"
     return f"results/{wildcards.obj}/neus/cameras_gt"
 
 
 def neus_semantics(wildcards):
-    if config["neus"]["semantics"] == "masks":
+    if object_config(wildcards.obj, "neus")["semantics"] == "masks":
         return f"results/{wildcards.obj}/masks"
     return f"{capture_dir(wildcards.obj)}/gt/semantic.npz"
 
@@ -45,7 +45,7 @@ rule train_neus:
         metrics="results/{obj}/neus/{variant}/metrics.json",
         holdout=report("results/{obj}/neus/{variant}/holdout.jpg", category="NeuS", subcategory="{obj}"),
     params:
-        neus=config["neus"],
+        neus=params_of("neus"),
     log:
         "logs/train_neus/{obj}_{variant}.log",
     benchmark:
@@ -63,7 +63,7 @@ rule extract_mesh:
     output:
         "results/{obj}/neus/{variant}/mesh.ply",
     params:
-        neus=config["neus"],
+        neus=params_of("neus"),
     log:
         "logs/extract_mesh/{obj}_{variant}.log",
     threads: 2

@@ -8,3 +8,4 @@ properties:
   subset: {enum: [daily, sculpture]}
   has_gt: {type: boolean}
   source: {type: string, description: "procedural:<recipe>, a mesh file, or a capture directory"}
+  overrides: {type: string, description: "optional per-object config values: section.key=value; ..."}
