@@ -102,3 +102,22 @@ neus:
   mesh_resolution: 192
   device: auto          # auto: CUDA if available, else CPU
   seed: 0
+
+post:
+  min_component_fraction: 0.1  # split: keep components with >= this fraction of the largest's area (drops floaters)
+  sample_points: 100000     # fill: oriented surface samples (outward face normals) fed to screened Poisson
+  poisson_depth: 8          # fill: Poisson octree depth
+  poisson_scale: 1.5        # fill: Poisson cube / samples' bbox (1.1 clips fills that bulge past the bbox)
+  trim_distance: 0.15       # fill: drop Poisson vertices farther than this x bbox diagonal from every sample (0: off)
+  density_quantile: 0.0     # fill: drop Poisson vertices below this density quantile (0: off; it cuts the hole fills)
+  close_holes: true         # fill: close the holes trimming leaves (pymeshlab) so the mesh stays watertight
+  seed: 0
+
+evaluate:
+  n_points: 30000           # area-uniform surface samples per mesh (Chamfer, F-score at 1 % and 2 %)
+  icp_starts: 24            # multi-start ICP: 24 (rotation group of the cube) or 1 (identity)
+  icp_points: 5000          # samples per mesh used inside ICP
+  icp_iterations: 50
+  icp_scale: false          # true: similarity ICP (also fits a scale); stated in the output
+  hhor_samples: 500         # cd_hhor: surface samples of trimesh mesh_other's ICP (its default)
+  seed: 0

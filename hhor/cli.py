@@ -21,6 +21,21 @@ def main(argv: list[str] | None = None) -> int:
     frames.add_argument("out_dir")
     hand = sub.add_parser("build-hand", help="write the open hand model in MANO .pkl layout")
     hand.add_argument("out_pkl")
+    split = sub.add_parser("split-mesh", help="labelled hand+object mesh -> object mesh")
+    split.add_argument("in_ply")
+    split.add_argument("out_ply")
+    split.add_argument("--preview", help="preview JPEG (default: next to out_ply)")
+    fill = sub.add_parser("fill-mesh", help="object mesh -> watertight hole-filled mesh (screened Poisson)")
+    fill.add_argument("in_ply")
+    fill.add_argument("out_ply")
+    fill.add_argument("--preview", help="preview JPEG (default: next to out_ply)")
+    ev = sub.add_parser("evaluate", help="score an object mesh against a GT mesh -> metrics JSON")
+    ev.add_argument("mesh")
+    ev.add_argument("out_json")
+    ev.add_argument("--gt", help="ground-truth mesh (.ply/.obj/.glb); omitted: geometry metrics are null")
+    ev.add_argument("--neus-metrics", help="NeuS metrics.json to copy the held-out PSNR from")
+    ev.add_argument("--canonical", action="store_true", help="the GT is in the hand-canonical frame: also score without ICP")
+    ev.add_argument("--preview", help="preview JPEG (default: next to out_json)")
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config)
@@ -38,6 +53,22 @@ def main(argv: list[str] | None = None) -> int:
             from hhor.hand.model import load_hand_model, save_mano_pkl
 
             save_mano_pkl(load_hand_model(None, stage_config(config, "hand").side), args.out_pkl)
+        elif args.command in ("split-mesh", "fill-mesh"):
+            from pathlib import Path
+
+            from hhor.post import fill_mesh, split_mesh
+
+            run = split_mesh if args.command == "split-mesh" else fill_mesh
+            info = run(args.in_ply, args.out_ply, args.preview or Path(args.out_ply).with_suffix(".jpg"), stage_config(config, "post"))
+            print(json.dumps(info, indent=1))
+        elif args.command == "evaluate":
+            from pathlib import Path
+
+            from hhor.eval.evaluate import evaluate_object
+
+            result = evaluate_object(args.mesh, args.gt, args.neus_metrics, args.out_json, args.preview or Path(args.out_json).with_suffix(".jpg"),
+                                     stage_config(config, "evaluate"), canonical=args.canonical)
+            print(json.dumps({k: v for k, v in result.items() if k != "icp"}, indent=1))
     except (ConfigError, FileNotFoundError, ValueError) as err:
         print(f"hhor: error: {err}", file=sys.stderr)
         return 2

@@ -159,8 +159,38 @@ class MasksConfig:
 
 _SECTIONS: dict[str, type] = {
     "hand": HandConfig, "synthesize": SynthesizeConfig, "frames": FramesConfig, "keypoints": KeypointsConfig, "fit": FitConfig,
-    "neus": NeusConfig, "masks": MasksConfig,
+    "neus": NeusConfig, "masks": MasksConfig, "post": PostConfig, "evaluate": EvalConfig,
 }  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PostConfig:
+    """Mesh post-processing (rules ``split_mesh``, ``fill_mesh``); see :mod:`hhor.post`.
+
+    Distances are fractions of the split object mesh's bounding-box diagonal.
+    """
+
+    min_component_fraction: float = 0.1  # keep components with at least this fraction of the largest's area
+    sample_points: int = 100_000  # oriented surface samples fed to Poisson
+    poisson_depth: int = 8  # octree depth of the screened Poisson reconstruction
+    poisson_scale: float = 1.5  # Poisson cube / samples' bbox (1.1 clips fills that bulge past the samples' bbox)
+    trim_distance: float = 0.15  # drop Poisson vertices farther than this from every sample (0: off)
+    density_quantile: float = 0.0  # drop Poisson vertices below this density quantile (0: off; cuts hole fills)
+    close_holes: bool = True  # close the holes trimming leaves (pymeshlab) so the result stays watertight
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Geometry metrics (rule ``evaluate``); see :mod:`hhor.eval.geometry` for the definitions."""
+
+    n_points: int = 30_000  # area-uniform surface samples per mesh for Chamfer and F-score
+    icp_starts: int = 24  # initial rotations of the multi-start ICP: 24 (rotation group of the cube) or 1 (identity)
+    icp_points: int = 5000  # samples per mesh used inside ICP
+    icp_iterations: int = 50
+    icp_scale: bool = False  # also fit a scale (similarity ICP); the output says which was used
+    hhor_samples: int = 500  # surface samples of trimesh mesh_other's ICP in cd_hhor (its default)
+    seed: int = 0
 
 
 def _check_type(key: str, value: Any, annotation: Any) -> Any:

@@ -117,3 +117,26 @@ properties:
       mesh_resolution: {type: integer, minimum: 16}
       device: {enum: [auto, cpu, cuda]}
       seed: {type: integer}
+  post:
+    type: object
+    additionalProperties: false
+    properties:
+      min_component_fraction: {type: number, minimum: 0, maximum: 1}
+      sample_points: {type: integer, minimum: 100}
+      poisson_depth: {type: integer, minimum: 4, maximum: 12}
+      poisson_scale: {type: number, minimum: 1}
+      trim_distance: {type: number, minimum: 0}
+      density_quantile: {type: number, minimum: 0, exclusiveMaximum: 1}
+      close_holes: {type: boolean}
+      seed: {type: integer}
+  evaluate:
+    type: object
+    additionalProperties: false
+    properties:
+      n_points: {type: integer, minimum: 100}
+      icp_starts: {enum: [1, 24]}
+      icp_points: {type: integer, minimum: 10}
+      icp_iterations: {type: integer, minimum: 1}
+      icp_scale: {type: boolean}
+      hhor_samples: {type: integer, minimum: 10}
+      seed: {type: integer}

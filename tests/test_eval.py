@@ -1,0 +1,158 @@
+"""Geometry metrics (Chamfer, F-score, ICP, cd_hhor) against independent computations, and evaluate_object."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from hhor.config import EvalConfig
+from hhor.eval.evaluate import GEOMETRY_KEYS, evaluate_object
+from hhor.eval.geometry import (align_icp, cd_hhor, chamfer_distance, chamfer_fscore, cube_rotations,
+                                kabsch_umeyama, mesh_chamfer, sample_points, unit_normalisation)
+
+FAST = EvalConfig(n_points=4000, icp_points=800, icp_iterations=30, hhor_samples=200)
+
+
+def chiral_mesh(seed: int = 3) -> trimesh.Trimesh:
+    """Convex hull of random points: no symmetry, not equal to its mirror image."""
+    return trimesh.convex.convex_hull(np.random.default_rng(seed).normal(size=(14, 3)) * [0.05, 0.03, 0.02])
+
+
+def _rotation_error_deg(a, b):
+    return np.degrees(np.arccos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1)))
+
+
+def test_chamfer_and_fscore_match_brute_force():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(300, 3)), rng.normal(size=(200, 3)) + 0.1
+    d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    dab, dba = d.min(1), d.min(0)
+    res = chamfer_fscore(a, b, thresholds=(0.2, 0.5))
+    assert res["cd"] == pytest.approx(0.5 * (dab.mean() + dba.mean()))
+    assert res["cd"] == pytest.approx(chamfer_distance(a, b))
+    for i, tau in enumerate((0.2, 0.5)):
+        pr, re = (dab < tau).mean(), (dba < tau).mean()
+        assert res["precision"][i] == pytest.approx(pr) and res["recall"][i] == pytest.approx(re)
+        assert res["fscore"][i] == pytest.approx(2 * pr * re / (pr + re))
+    far = chamfer_fscore(a, a + 100.0)
+    assert far["fscore"] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="non-empty"):
+        chamfer_fscore(a, np.zeros((0, 3)))
+
+
+def test_unit_normalisation():
+    mesh = chiral_mesh()
+    c, d = unit_normalisation(mesh)
+    m = trimesh.Trimesh((mesh.vertices - c) / d, mesh.faces)
+    assert np.linalg.norm(m.bounds[1] - m.bounds[0]) == pytest.approx(1.0)
+    assert np.allclose(m.bounds.mean(0), 0, atol=1e-12)
+
+
+def test_cube_rotations_and_kabsch_never_reflect():
+    rots = cube_rotations()
+    assert rots.shape == (24, 3, 3) and np.allclose(rots[0], np.eye(3))
+    assert np.allclose(np.linalg.det(rots), 1) and len({r.tobytes() for r in rots}) == 24
+    rng = np.random.default_rng(1)
+    src = rng.normal(size=(50, 3))
+    r_true = Rotation.random(random_state=2).as_matrix()
+    r, t, s = kabsch_umeyama(src, 2.0 * src @ r_true.T + [1, 2, 3], scale=True)
+    assert np.allclose(r, r_true) and np.allclose(t, [1, 2, 3]) and s == pytest.approx(2.0)
+    mirrored = src * [-1, 1, 1]  # best orthogonal fit is a reflection: Kabsch must still return det +1
+    r, _, s = kabsch_umeyama(src, mirrored)
+    assert np.linalg.det(r) == pytest.approx(1.0) and s == 1.0
+
+
+@pytest.mark.parametrize("angle", [160.0, 60.0])
+def test_icp_recovers_large_rotation_and_translation(angle):
+    mesh = chiral_mesh()
+    src = sample_points(mesh, 1500, seed=0)
+    r_true = Rotation.from_rotvec(np.radians(angle) * np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])).as_matrix()
+    t_true = np.array([0.02, -0.05, 0.1])
+    dst = sample_points(trimesh.Trimesh(mesh.vertices @ r_true.T + t_true, mesh.faces), 1500, seed=1)
+    res = align_icp(src, dst, starts=24, iterations=40)
+    assert _rotation_error_deg(res["rotation"], r_true) < 2.0
+    assert np.linalg.norm(res["translation"] - t_true) < 0.003
+    assert np.linalg.det(res["rotation"]) == pytest.approx(1.0) and res["scale"] == 1.0
+    if angle > 90:  # a single start from the identity does not get there: the multi-start is what recovers it
+        single = align_icp(src, dst, starts=1, iterations=40)
+        assert _rotation_error_deg(single["rotation"], r_true) > 10.0
+
+
+def test_icp_on_a_mirror_image_stays_a_rotation():
+    mesh = chiral_mesh()
+    src = sample_points(mesh, 1000, seed=0)
+    mirror = trimesh.Trimesh(mesh.vertices * [-1, 1, 1], mesh.faces[:, ::-1])
+    res = align_icp(src, sample_points(mirror, 1000, seed=1), starts=24, iterations=30)
+    assert np.linalg.det(res["rotation"]) == pytest.approx(1.0)
+    assert res["chamfer"] > 2e-3  # a chiral shape cannot be rotated onto its mirror image
+
+
+def test_cd_hhor_depends_on_vertex_count_and_allows_reflections():
+    gt = trimesh.creation.icosphere(3, radius=1.0)
+    gt.apply_translation([3.0, 3.0, 3.0])  # v.max() > 0, as for any mesh off the origin
+    pred = trimesh.creation.icosphere(3, radius=1.0)
+    pred.vertices *= [1.1, 1.0, 0.95]  # an ellipsoid
+    pred.apply_translation([3.0, 3.0, 3.0])
+    fine = pred.subdivide().subdivide()  # exactly the same surface, 16x the faces (642 -> 10242 vertices)
+    values = [cd_hhor(m, gt, samples=200)["cd_hhor"] for m in (pred, fine)]
+    ours = [mesh_chamfer(m, gt, 20_000) for m in (pred, fine)]
+    assert values[1] > 4 * values[0]  # summed over vertices: grows with the vertex count
+    assert ours[1] == pytest.approx(ours[0], rel=0.02)  # the sample-based Chamfer does not
+    mesh = chiral_mesh()
+    mesh.apply_translation([0.2, 0.2, 0.2])
+    mirror = trimesh.Trimesh(mesh.vertices * [-1, 1, 1] + [0.4, 0, 0], mesh.faces[:, ::-1])
+    res = cd_hhor(mirror, mesh, samples=300)
+    assert res["cd_hhor_reflection"]  # its Procrustes maps the mirror image onto the shape
+
+
+def _write(mesh, path):
+    mesh.export(path)
+    return path
+
+
+def test_evaluate_object(tmp_path):
+    gt = chiral_mesh()
+    gt.apply_translation([0.01, 0.05, 0.3])
+    half = np.arange(len(gt.faces)) < len(gt.faces) // 2
+    scene = trimesh.Scene([gt.submesh([half], append=True), gt.submesh([~half], append=True)])
+    gt_glb = tmp_path / "gt_mesh.glb"
+    scene.export(gt_glb)  # a two-part GLB scene: concatenated into one mesh
+    neus = tmp_path / "neus_metrics.json"
+    neus.write_text(json.dumps({"holdout_psnr_fg": 24.5, "holdout_psnr_object": 22.0, "iterations": 10}))
+
+    canonical = _write(gt, tmp_path / "pred_canonical.ply")  # exactly the GT, in its frame
+    res = evaluate_object(canonical, gt_glb, neus, tmp_path / "e0.json", tmp_path / "e0.jpg", FAST, canonical=True)
+    assert res["cd_canonical_pct"] < 1.0 and res["fscore_1_canonical"] > 0.9 and res["cd_pct"] < 1.0
+    assert res["cd_canonical_mm"] == pytest.approx(res["cd_canonical"] * res["gt_bbox_diagonal_m"] * 1000)
+    assert res["holdout_psnr_fg"] == 24.5 and res["holdout_psnr_object"] == 22.0
+
+    r = Rotation.from_euler("xyz", [150, -20, 40], degrees=True).as_matrix()
+    moved = trimesh.Trimesh(gt.vertices @ r.T + [0.05, 0, 0], gt.faces)
+    out = tmp_path / "eval" / "e1.json"
+    res = evaluate_object(_write(moved, tmp_path / "pred.ply"), gt_glb, neus, out, tmp_path / "eval" / "e1.jpg", FAST, canonical=True)
+    on_disk = json.loads(out.read_text())
+    assert on_disk == res
+    assert res["cd_pct"] < 1.0 and res["fscore_2"] > 0.95  # ICP undoes the rigid motion ...
+    assert res["cd_canonical_pct"] > 10.0 and res["fscore_1_canonical"] < 0.2  # ... which the canonical scores see
+    assert res["icp"]["scale_enabled"] is False and res["icp"]["scale"] == 1.0
+    assert res["vertices_pred"] == len(gt.vertices) and res["cd_hhor"] is not None
+    assert (tmp_path / "eval" / "e1.jpg").stat().st_size > 1000
+    assert sorted(p.name for p in (tmp_path / "eval").iterdir()) == ["e1.jpg", "e1.json"]
+
+    res = evaluate_object(tmp_path / "pred.ply", None, neus, tmp_path / "e2.json", tmp_path / "e2.jpg", FAST, canonical=False)
+    assert all(res[k] is None for k in GEOMETRY_KEYS) and "no ground-truth mesh" in res["note"]
+    assert res["holdout_psnr_fg"] == 24.5
+
+
+def test_evaluate_object_errors_name_the_file(tmp_path):
+    pred = _write(chiral_mesh(), tmp_path / "pred.ply")
+    (tmp_path / "bad.json").write_text("{oops")
+    with pytest.raises(ValueError, match="bad.json"):
+        evaluate_object(pred, None, tmp_path / "bad.json", tmp_path / "e.json", tmp_path / "e.jpg", FAST, canonical=False)
+    (tmp_path / "gt.obj").write_text("this is not an obj file\n")
+    (tmp_path / "ok.json").write_text("{}")
+    with pytest.raises(ValueError, match="gt.obj"):
+        evaluate_object(pred, tmp_path / "gt.obj", tmp_path / "ok.json", tmp_path / "e.json", tmp_path / "e.jpg", FAST, canonical=True)
+    assert not (tmp_path / "e.json").exists()
