@@ -157,12 +157,6 @@ class MasksConfig:
     forearm_length_m: float = 0.35
 
 
-_SECTIONS: dict[str, type] = {
-    "hand": HandConfig, "synthesize": SynthesizeConfig, "frames": FramesConfig, "keypoints": KeypointsConfig, "fit": FitConfig,
-    "neus": NeusConfig, "masks": MasksConfig, "post": PostConfig, "evaluate": EvalConfig,
-}  # fmt: skip
-
-
 @dataclass(frozen=True)
 class PostConfig:
     """Mesh post-processing (rules ``split_mesh``, ``fill_mesh``); see :mod:`hhor.post`.
@@ -191,6 +185,12 @@ class EvalConfig:
     icp_scale: bool = False  # also fit a scale (similarity ICP); the output says which was used
     hhor_samples: int = 500  # surface samples of trimesh mesh_other's ICP in cd_hhor (its default)
     seed: int = 0
+
+
+_SECTIONS: dict[str, type] = {
+    "hand": HandConfig, "synthesize": SynthesizeConfig, "frames": FramesConfig, "keypoints": KeypointsConfig, "fit": FitConfig,
+    "neus": NeusConfig, "masks": MasksConfig, "post": PostConfig, "evaluate": EvalConfig,
+}  # fmt: skip
 
 
 def _check_type(key: str, value: Any, annotation: Any) -> Any:
