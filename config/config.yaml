@@ -45,11 +45,12 @@ keypoints:
   seed: 0
 
 fit:
-  w_temporal: 0.0001        # E_t weight (paper omega_1)
+  w_temporal: 1000.0        # E_t weight; paper omega_1 = 1e-4, negligible against our px^2 E_2D (see FitConfig)
   w_reg: 0.0005             # E_reg weight (paper omega_2)
   robust_scale_px: 8.0      # Cauchy scale of the reprojection residual
   iterations_rt: 30         # LBFGS iterations of stage 1 (R, T only)
   iterations_all: 100       # LBFGS iterations of stage 2 (everything), run twice around a PnP re-initialisation
+  reject_factor: 1.5        # drop frames with reprojection error > 1.5 x the sequence median, refit (0: off; not in the paper)
   share_hand_params: true   # false: pose and shape per frame (paper appendix)
   focal_px: null            # null: f = focal_factor * min(H, W), principal point at the centre
   focal_factor: 1.2

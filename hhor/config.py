@@ -81,11 +81,14 @@ class KeypointsConfig:
 class FitConfig:
     """Whole-sequence hand fit (rule ``fit_hand``): ``E = E_2D + w_temporal E_t + w_reg E_reg``."""
 
-    w_temporal: float = 1e-4  # paper's omega_1
+    w_temporal: float = 1000.0  # paper's omega_1 is 1e-4, but our E_2D is in px² (Cauchy-scaled), where 1e-4 leaves
+    # E_t negligible (|ΔR|_F² ~ 0.01 per 6° step); 1e3 chosen on bench/bench_hand_fit.py (1e2: no effect, 1e5: too stiff)
     w_reg: float = 5e-4  # paper's omega_2
     robust_scale_px: float = 8.0  # Cauchy scale of the reprojection residual
     iterations_rt: int = 30  # LBFGS iterations, stage 1 (R, T only)
     iterations_all: int = 100  # LBFGS iterations, stage 2 (everything), run twice with a PnP re-initialisation
+    reject_factor: float = 1.5  # frames whose reprojection error exceeds this x the sequence median are dropped
+    # (cameras interpolated) and stage 2 runs again; 0 disables. Not in the paper: MediaPipe garbles palm-facing frames
     share_hand_params: bool = True  # false: theta, beta per frame (paper appendix)
     focal_px: float | None = None  # None: f = focal_factor * min(H, W)
     focal_factor: float = 1.2

@@ -113,6 +113,15 @@ def test_fit_is_robust_to_noise_and_outliers(model, truth):
     assert np.median(_rotation_error_deg(fit.R, truth["R"])) < 3.0
 
 
+def test_garbled_frame_is_rejected(model, truth):
+    uv = truth["uv"].copy()
+    c = uv[5].mean(0)
+    uv[5] = c + 0.6 * (uv[5] - c)[np.random.default_rng(0).permutation(21)]  # a whole frame garbled
+    fit = fit_sequence(_keypoints(uv), model, K, FitConfig(iterations_all=100))
+    assert not fit.observed[5] and fit.observed[np.arange(N) != 5].all() and fit.energy["rejected"] == 1
+    assert _rotation_error_deg(fit.R[5:6], truth["R"][5:6])[0] < 5  # interpolated from its neighbours
+
+
 def test_staged_optimisation_lowers_energy(model, truth):
     uv = truth["uv"] + np.random.default_rng(0).normal(0, 2, truth["uv"].shape)
     rot0 = Rotation.from_matrix(truth["R"]).as_rotvec() + 0.05

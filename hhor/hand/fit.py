@@ -5,15 +5,15 @@ reconstruction); frame t sees it through ``x_cam = R_t x + T_t``. With θ, β sh
 (``share_hand_params``, the paper's choice) the fit minimises
 
     E = E_2D + w_temporal · E_t + w_reg · E_reg
-    E_2D  = Σ_t Σ_j c_tj · (s/f)² · log(1 + |π(R_t X_j(θ, β) + T_t) − u_tj|² / s²)
-    E_t   = Σ_t ||R_t − R_t'||_F² + ||T_t − T_t'||²      (t' the previous observed frame)
+    E_2D  = Σ_t Σ_j c_tj · s² · log(1 + |π(R_t X_j(θ, β) + T_t) − u_tj|² / s²)
+    E_t   = Σ_t (||R_t − R_t'||_F² + ||T_t − T_t'||²) / (t − t')   (t' the previous observed frame)
     E_reg = Σ_t ||θ_t||² + ||β_t||²                      (θ_t = θ, β_t = β when shared)
 
 over the observed frames, with c the keypoint confidences, f the focal length and s = ``robust_scale_px``.
-Deviations from the paper, and why: E_2D is measured in K⁻¹-normalised image coordinates (px / f, as the
-original release) so that the paper's weights (1e-4, 5e-4) do not depend on the image size; its square is
+Deviations from the paper, and why: E_2D is in px² (as written above, Cauchy-scaled); its square is
 replaced by the Cauchy loss (quadratic below s, logarithmic above), which makes the fit robust to detector
-outliers; E_t uses squared differences (a smooth energy for LBFGS). Frames without a detection take no part
+outliers; E_t uses squared differences (a smooth energy for LBFGS), divided by the frame gap so that a
+smooth motion costs the same across missed or rejected frames. Frames without a detection take no part
 in the optimisation: their cameras are interpolated afterwards (SLERP of R, linear T, the nearest observed
 camera before the first / after the last observation) and flagged ``observed = False``.
 
@@ -23,7 +23,10 @@ IPPE on the palm points (wrist and MCPs, placed independently of θ) the solutio
 reprojection cost over all points;
 stage 1 optimises R, T only; stage 2 everything; then each frame is re-initialised by PnP against the fitted
 hand (kept where it lowers the cost: this repairs frames that fell into the palm-flip ambiguity) and stage 2
-runs once more.
+runs once more. Last, frames whose mean reprojection error exceeds ``reject_factor`` × the sequence median
+(detections garbled as a whole, typically palm-facing frames where the object hides the palm) are dropped,
+their cameras interpolated as for missed frames, and stage 2 runs a third time on the rest (not in the paper).
+``w_temporal`` is not the paper's 1e-4 (see :class:`hhor.config.FitConfig`).
 """
 
 from __future__ import annotations
@@ -53,7 +56,8 @@ class HandFit:
     ``pose`` (45,) / ``betas`` (10,) when shared, (N, 45) / (N, 10) per frame otherwise; ``R`` (N, 3, 3),
     ``T`` (N, 3) canonical -> camera; ``joints`` (N, 16, 3) MANO order and ``keypoints`` (N, 21, 3) MediaPipe
     order, camera frame; ``keypoints_2d`` (N, 21, 2) their projections; ``vertices`` (V, 3) the fitted hand in
-    the canonical frame (per-frame fits: the hand of the mean θ, β); ``faces`` (F, 3); ``observed`` (N,) bool;
+    the canonical frame (per-frame fits: the hand of the mean θ, β); ``faces`` (F, 3); ``observed`` (N,) bool
+    (detected and not rejected as an outlier frame);
     ``reprojection_error`` (N,) px, mean over keypoints with confidence > 0 (NaN where not observed);
     ``energy`` the value of E after each stage; ``seconds`` the fitting time.
     """
@@ -97,9 +101,11 @@ class SequenceEnergy(torch.nn.Module):
         K: (3, 3). pose0 (45,), betas0 (10,), rotvec0 (M, 3), transl0 (M, 3): the initial values.
     """
 
-    def __init__(self, layer, uv, conf, K, pose0, betas0, rotvec0, transl0, cfg: FitConfig):
+    def __init__(self, layer, uv, conf, K, pose0, betas0, rotvec0, transl0, cfg: FitConfig, frames=None):
         super().__init__()
         m = len(uv)
+        # (M,) frame numbers of the observed frames, for the gaps in E_t (default: consecutive)
+        self.frames = torch.as_tensor(np.arange(m) if frames is None else np.asarray(frames), dtype=torch.float64)
         rows = 1 if cfg.share_hand_params else m
         self.layer, self.cfg, self.m = layer, cfg, m
         as_t = lambda a: torch.tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
@@ -148,7 +154,8 @@ class SequenceEnergy(torch.nn.Module):
         keypoints, _ = self.hand()
         e2d = self.reprojection_cost(project_torch(self.camera_points(keypoints), self.K)).sum()
         R = axis_angle_to_matrix(self.rotvec)
-        et = ((R[1:] - R[:-1]) ** 2).sum() + ((self.transl[1:] - self.transl[:-1]) ** 2).sum()
+        gap = (self.frames[1:] - self.frames[:-1]).clamp(min=1)
+        et = ((((R[1:] - R[:-1]) ** 2).sum((1, 2)) + ((self.transl[1:] - self.transl[:-1]) ** 2).sum(1)) / gap).sum()
         ereg = (self.pose**2).sum() + (self.betas**2).sum()
         if self.cfg.share_hand_params:
             ereg = ereg * self.m
@@ -256,14 +263,47 @@ def fit_sequence(kp: Keypoints, model: HandModelData, K: np.ndarray, cfg: FitCon
     with torch.no_grad():
         x0 = layer(torch.as_tensor(pose0[None]), torch.zeros(1, NUM_BETAS, dtype=torch.float64)).keypoints[0].numpy()
     init = [pnp_pose(x0, uv[i], conf[i], K, cfg.robust_scale_px, palm_only=True) for i in range(len(obs))]
-    energy = SequenceEnergy(layer, uv, conf, K, pose0, betas0, [r for r, _ in init], [t for _, t in init], cfg)
+    energy = SequenceEnergy(layer, uv, conf, K, pose0, betas0, [r for r, _ in init], [t for _, t in init], cfg, obs)
     stages = {"init": energy()[1]["E"]}
     stages["rt"] = run_lbfgs(energy.camera_parameters(), energy, cfg.iterations_rt)
     stages["all"] = run_lbfgs(list(energy.parameters()), energy, cfg.iterations_all)
     _reinitialise(energy, K, cfg)
     stages["reinit"] = energy()[1]["E"]
     stages["all_2"] = run_lbfgs(list(energy.parameters()), energy, cfg.iterations_all)
+    keep = outlier_frames_kept(energy, cfg.reject_factor)
+    if not keep.all():
+        energy, obs = _drop_frames(energy, keep), obs[keep]
+        stages["rejected"] = int((~keep).sum())
+        stages["all_3"] = run_lbfgs(list(energy.parameters()), energy, cfg.iterations_all)
     return _assemble(energy, kp, obs, K, model, stages, time.perf_counter() - start)
+
+
+def outlier_frames_kept(energy: SequenceEnergy, factor: float) -> np.ndarray:
+    """(M,) bool: frames whose confidence-weighted mean reprojection error (px) is at most ``factor`` × the
+    sequence median or at most ``robust_scale_px`` (all True when ``factor`` <= 0 or fewer than 2 frames would remain). A detection garbled as a
+    whole (the object hiding the palm) still fits a wrong camera well enough for the per-keypoint Cauchy loss;
+    against the rigid hand shared by all frames it stands out by its frame-level error."""
+    m = energy.m
+    if factor <= 0:
+        return np.ones(m, bool)
+    with torch.no_grad():
+        uv_hat = project_torch(energy.camera_points(energy.hand()[0]), energy.K)
+        err = ((uv_hat - energy.uv) ** 2).sum(-1).sqrt()
+        w = energy.conf
+        frame_err = ((err * w).sum(-1) / w.sum(-1).clamp(min=1e-12)).numpy()
+    keep = frame_err <= max(factor * np.median(frame_err), energy.cfg.robust_scale_px)
+    return keep if keep.sum() >= 2 else np.ones(m, bool)
+
+
+def _drop_frames(energy: SequenceEnergy, keep: np.ndarray) -> SequenceEnergy:
+    """A new energy over the frames ``keep`` (M,) bool, starting from ``energy``'s current values."""
+    with torch.no_grad():
+        rows = keep if not energy.cfg.share_hand_params else slice(None)
+        return SequenceEnergy(
+            energy.layer, energy.uv.numpy()[keep], energy.conf.numpy()[keep], energy.K.numpy(),
+            energy.pose.numpy()[rows], energy.betas.numpy()[rows], energy.rotvec.numpy()[keep],
+            energy.transl.numpy()[keep], energy.cfg, energy.frames.numpy()[keep],
+        )  # fmt: skip
 
 
 def _reinitialise(energy: SequenceEnergy, K: np.ndarray, cfg: FitConfig) -> None:
