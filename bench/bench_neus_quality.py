@@ -9,7 +9,8 @@ GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/
 ``gt_mesh.ply`` (the object at its grasp pose, hand-canonical frame, metres) by :func:`hhor.eval.geometry.mesh_chamfer`
 — symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
-held-out PSNR on the object+hand mask. Work directories are reused (training resumes from its checkpoint).
+held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
+with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
 """
 
 import argparse
@@ -61,7 +62,8 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) 
     part = object_part(mesh)
     cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
     row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
-           "pct_diag": 100 * cd / bbox_diagonal(gt), "holdout_psnr": metrics["holdout_psnr_fg"], "iterations": metrics["iterations"]}
+           "pct_diag": 100 * cd / bbox_diagonal(gt), "holdout_psnr": metrics["holdout_psnr_fg"],
+           "holdout_psnr_object": metrics["holdout_psnr_object"], "iterations": metrics["iterations"]}
     (out / "quality.json").write_text(json.dumps(row, indent=1))
     return row
 
@@ -80,11 +82,12 @@ def main() -> None:
     rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads)
             for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  overrides {' '.join(args.set) or '-'}")
-    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'PSNR':>6s}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'PSNR':>6s} {'PSNR ob':>7s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
+        psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
-              f"{r['pct_diag']:7.2f} {psnr:6.2f}")
+              f"{r['pct_diag']:7.2f} {psnr:6.2f} {psnr_obj:7.2f}")
 
 
 if __name__ == "__main__":

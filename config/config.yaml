@@ -93,6 +93,9 @@ neus:
   pose_lr: 1.0e-3       # per-frame se(3) corrections
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
+  variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
+  s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned)
+  s_until: 0.5          # fraction of iterations at which the floor reaches s_end
   weight_mask: 5.0
   weight_eikonal: 0.1
   weight_semantic: 0.1

@@ -16,7 +16,7 @@ from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere
 from hhor.neus.optim import RowSparseAdam
-from hhor.neus.trainer import Trainer
+from hhor.neus.trainer import Trainer, s_floor
 
 torch.set_num_threads(2)
 
@@ -203,3 +203,40 @@ def test_chamfer_matches_brute_force():
     assert chamfer_distance(a, a) == 0.0
     with pytest.raises(ValueError):
         chamfer_distance(a, np.zeros((0, 3)))
+
+
+def test_s_floor_schedule_bounds_the_sharpness(tmp_path):
+    assert s_floor(0.0, 20.0, 500.0, 0.5) == pytest.approx(20.0)
+    assert s_floor(0.25, 20.0, 500.0, 0.5) == pytest.approx(math.sqrt(20.0 * 500.0))  # geometric
+    assert s_floor(0.5, 20.0, 500.0, 0.5) == pytest.approx(500.0) and s_floor(0.9, 20.0, 500.0, 0.5) == pytest.approx(500.0)
+    assert s_floor(0.3, 20.0, 0.0, 0.5) == 0.0
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=10, s_end=400.0, s_until=0.5), "vanilla", tmp_path)
+    for _ in range(6):
+        trainer.step()
+    assert float(trainer.model.inv_s()) >= 400.0 - 1e-3  # the floor of the last step's progress (0.5)
+    trainer.save(tmp_path / "checkpoint.pt")
+    restored = Trainer(toy_scene(), replace(TINY, iterations=10, s_end=400.0, s_until=0.5), "vanilla", tmp_path)
+    assert float(restored.model.inv_s()) < 100.0  # a fresh trainer starts at s = 20
+    restored.load(tmp_path / "checkpoint.pt")
+    assert float(restored.model.inv_s()) == pytest.approx(float(trainer.model.inv_s()), rel=1e-5)  # renders after resume agree
+
+
+def test_holdout_psnr_object_is_over_object_pixels(tmp_path):
+    """``holdout_psnr_object`` is the PSNR over label-2 pixels only, ``holdout_psnr_fg`` over labels > 0."""
+    scene = toy_scene()
+    labels = scene.labels.clone()
+    labels[:, :, :12] = torch.where(labels[:, :, :12] == 2, 1, labels[:, :, :12])  # left half of the ball: "hand"
+    scene.labels = labels
+    trainer = Trainer(scene, replace(TINY, iterations=5, render_scale=1.0), "vanilla", tmp_path)
+    for _ in range(5):
+        trainer.step()
+    metrics = trainer.write_outputs({})
+    json_metrics = __import__("json").loads((tmp_path / "metrics.json").read_text())
+    assert json_metrics["holdout_psnr_object"] == pytest.approx(metrics["holdout_psnr_object"])
+    r = trainer.render_image(3, 1.0)
+    gt = scene.images[3].numpy() / 255.0
+    obj, fg = labels[3].numpy() == 2, labels[3].numpy() > 0
+    expect = lambda m: -10 * np.log10(((r["rgb"][m] - gt[m]) ** 2).mean())
+    assert metrics["holdout_psnr_object"] == pytest.approx(expect(obj), abs=1e-3)
+    assert metrics["holdout_psnr_fg"] == pytest.approx(expect(fg), abs=1e-3)
+    assert abs(metrics["holdout_psnr_object"] - metrics["holdout_psnr_fg"]) > 1e-3

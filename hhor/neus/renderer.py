@@ -58,9 +58,11 @@ class NeuSRenderer(nn.Module):
         self.n_samples, self.n_importance, self.up_sample_steps = n_samples, n_importance, up_sample_steps
         self.skip_weight, self.eikonal_fraction = float(skip_weight), float(eikonal_fraction)
         self.register_buffer("background_logits", torch.tensor(BACKGROUND_LOGITS), persistent=False)
+        self.s_floor = 0.0  # scheduled lower bound of s (set by the trainer; 0: s is purely learned)
 
     def inv_s(self) -> torch.Tensor:
-        return torch.exp(self.variance * 10.0).clamp(1e-6, 1e6)
+        """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor."""
+        return torch.exp(self.variance * 10.0).clamp(min=max(1e-6, float(self.s_floor)), max=1e6)
 
     def warp(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
         """Observation-frame points (P, 3) -> canonical (identity without a deformation field)."""

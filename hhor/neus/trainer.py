@@ -59,6 +59,19 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def s_floor(progress: float, start: float, end: float, until: float) -> float:
+    """Scheduled lower bound of NeuS's sharpness ``s``: geometric from ``start`` to ``end`` over the first ``until``
+    of training, ``s_min(p) = start·(end/start)^min(p/until, 1)``; 0 (no floor) when ``end`` ≤ 0.
+
+    A learned ``s`` alone barely moves in a short budget (it even drops while the geometry is rough), and a blurry
+    density (width ~1/s) with the mask loss pushes the zero level set outwards: the surface comes out inflated.
+    """
+    if end <= 0:
+        return 0.0
+    r = min(progress / until, 1.0) if until > 0 else 1.0
+    return float(start * (end / start) ** r)
+
+
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
     """Peak signal-to-noise ratio of images in [0, 1]."""
     return float(-10.0 * torch.log10(((a.detach() - b.detach()) ** 2).mean().clamp(min=1e-10)))
@@ -77,7 +90,7 @@ class Trainer:
         n = len(scene.images)
         field = make_field(cfg.backend)
         deformation = DeformationField(n) if self.variant.deformation else None
-        self.model = NeuSRenderer(field, n, deformation, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
+        self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
                                   eikonal_fraction=cfg.eikonal_fraction).to(self.device)
         self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
@@ -96,6 +109,7 @@ class Trainer:
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)
+        self._set_s_floor()
 
     # ----------------------------------------------------------------- schedules
     def progress(self) -> float:
@@ -109,7 +123,12 @@ class Trainer:
             group["lr"] = lr * factor
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
+        self._set_s_floor()
         return min(1.0, p / self.cfg.cos_anneal) if self.cfg.cos_anneal > 0 else 1.0
+
+    def _set_s_floor(self) -> None:
+        cfg = self.cfg
+        self.model.s_floor = s_floor(self.progress(), math.exp(10.0 * cfg.variance_init), cfg.s_end, cfg.s_until)
 
     # ----------------------------------------------------------------- rays
     def cameras(self, frame_ids: torch.Tensor) -> torch.Tensor:
@@ -201,6 +220,7 @@ class Trainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.sampler.load_state_dict(state["sampler"])
         self.iteration = int(state["iteration"])
+        self._set_s_floor()
 
     # ----------------------------------------------------------------- outputs
     def refined_w2c(self) -> np.ndarray:
@@ -233,9 +253,11 @@ class Trainer:
                 "semantic": torch.cat(parts["semantic"]).argmax(-1).reshape(h, w).cpu().numpy()}
 
     def write_outputs(self, train_stats: dict) -> dict:
-        """``cameras.npz``, ``holdout.jpg`` and ``metrics.json`` (with held-out PSNR over the object+hand mask)."""
+        """``cameras.npz``, ``holdout.jpg`` and ``metrics.json``: held-out PSNR over the object+hand pixels
+        (``holdout_psnr_fg``, labels > 0) and over the object pixels (``holdout_psnr_object``, label 2), each the
+        mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none)."""
         np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c())
-        tiles, names, psnrs = [], [], []
+        tiles, names, psnrs, psnrs_obj = [], [], [], []
         for fid in self.scene.holdout_ids:
             r = self.render_image(int(fid), self.cfg.render_scale)
             h, w = r["opacity"].shape
@@ -245,11 +267,15 @@ class Trainer:
             pred = (r["rgb"] * 255).astype(np.uint8)
             if fg.any():
                 psnrs.append(psnr(torch.from_numpy(r["rgb"][fg]), torch.from_numpy(gt[fg] / 255.0)))
+            obj = gt_labels == 2
+            if obj.any():
+                psnrs_obj.append(psnr(torch.from_numpy(r["rgb"][obj]), torch.from_numpy(gt[obj] / 255.0)))
             tiles += [gt, np.where(fg[..., None], pred, 0).astype(np.uint8), (np.stack([r["opacity"]] * 3, -1) * 255).astype(np.uint8)]
             names += [f"input {fid}", "render (masked)", "opacity"]
         if tiles:
             write_image(self.out_dir / "holdout.jpg", image_grid(tiles, names, columns=3))
         metrics = {"variant": self.variant_name, "backend": self.cfg.backend, "holdout_psnr_fg": float(np.mean(psnrs)) if psnrs else None,
+                   "holdout_psnr_object": float(np.mean(psnrs_obj)) if psnrs_obj else None,
                    "holdout_ids": self.scene.holdout_ids.tolist(), **train_stats}
         (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
         return metrics

@@ -108,6 +108,9 @@ properties:
       pose_lr: {type: number, minimum: 0}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
+      variance_init: {type: number}
+      s_end: {type: number, minimum: 0}
+      s_until: {type: number, minimum: 0, maximum: 1}
       weight_mask: {type: number, minimum: 0}
       weight_eikonal: {type: number, minimum: 0}
       weight_semantic: {type: number, minimum: 0}

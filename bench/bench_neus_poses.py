@@ -1,0 +1,106 @@
+"""Pose refinement from perturbed GT cameras: median rotation / translation error before and after training.
+
+    python bench/bench_neus_poses.py [--objects orange] [--variants vanilla camera] [--deg 3] [--mm 5]
+        [--profile default] [--root data/realism/own] [--work results/bench_neus_poses] [--set key=value ...]
+
+Each training frame's GT world-to-camera ``w2c`` is perturbed by a random rigid motion ``w2c' = Δ·w2c`` with a
+rotation of exactly ``--deg`` degrees about a random axis and a translation of exactly ``--mm`` millimetres in a
+random direction (camera frame, seeded); NeuS is trained on those cameras with GT semantic maps, and the refined
+cameras (``cameras.npz``) are compared with the GT: rotation error ``∠(R_ref R_gtᵀ)`` (degrees) and camera-centre
+error (mm), medians over all frames, without any alignment. ``vanilla`` keeps the perturbed cameras (the "before"
+row). Prints object, variant, minutes, median rotation error (°), median centre error (mm), object Chamfer (mm).
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from bench_neus_quality import neus_config, object_part
+from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
+from hhor.frames import extract_frames
+from hhor.hand.export import neus_cameras
+from hhor.neus.data import write_groundtruth_cameras
+from hhor.neus.mesh import mesh_from_checkpoint
+from hhor.neus.trainer import train_variant
+
+
+def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0) -> np.ndarray:
+    """``Δ_i · w2c_i`` (N, 4, 4) with rotations of ``deg`` degrees and translations of ``mm`` mm (random directions)."""
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(len(w2c), 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    dirs = rng.normal(size=(len(w2c), 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    delta = np.tile(np.eye(4), (len(w2c), 1, 1))
+    delta[:, :3, :3] = Rotation.from_rotvec(np.deg2rad(deg) * axes).as_matrix()
+    delta[:, :3, 3] = 1e-3 * mm * dirs
+    return delta @ w2c
+
+
+def pose_errors(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame rotation error (degrees) and camera-centre error (metres) of ``w2c`` vs ``gt`` (N, 4, 4)."""
+    rel = w2c[:, :3, :3] @ gt[:, :3, :3].transpose(0, 2, 1)
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    centre = lambda m: -np.einsum("nji,nj->ni", m[:, :3, :3], m[:, :3, 3])
+    return np.rad2deg(np.arccos(cos)), np.linalg.norm(centre(w2c) - centre(gt), axis=1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--objects", nargs="+", default=["orange"])
+    ap.add_argument("--variants", nargs="+", default=["vanilla", "camera"])
+    ap.add_argument("--deg", type=float, default=3.0)
+    ap.add_argument("--mm", type=float, default=5.0)
+    ap.add_argument("--profile", default="default")
+    ap.add_argument("--root", default="data/realism/own")
+    ap.add_argument("--work", default="results/bench_neus_poses")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="neus config overrides")
+    args = ap.parse_args()
+    cfg = neus_config(args.profile, args.set)
+    rows = []
+    for obj in args.objects:
+        capture, work = Path(args.root) / obj, Path(args.work) / args.profile / obj
+        frames, gt_cams, cams = work / "frames", work / "cameras_gt", work / f"cameras_perturbed_{args.deg:g}deg_{args.mm:g}mm"
+        if not (frames / "frames.json").is_file():
+            extract_frames(capture, frames)
+        if not (gt_cams / "cameras_sphere.npz").is_file():
+            write_groundtruth_cameras(capture, frames, gt_cams)
+        gt = np.load(gt_cams / "cameras.npz")
+        if not (cams / "cameras_sphere.npz").is_file():
+            # same bounding sphere as the GT cameras: only the poses are perturbed
+            sphere = np.load(gt_cams / "cameras_sphere.npz")["scale_mat_0"]
+            centre, radius = sphere[:3, 3], sphere[0, 0]
+            w2c = perturb(gt["w2c"], args.deg, args.mm)
+            cams.mkdir(parents=True, exist_ok=True)
+            np.savez(cams / "cameras.npz", K=gt["K"], w2c=w2c)
+            np.savez(cams / "cameras_sphere.npz", **neus_cameras(gt["K"], w2c, centre, radius))
+        for variant in args.variants:
+            out = work / f"{variant}_{args.deg:g}deg_{args.mm:g}mm"
+            w0 = time.perf_counter()
+            metrics = train_variant(frames, cams, capture / "gt" / "semantic.npz", out, variant, cfg, threads=args.threads)
+            mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg)
+            wall = time.perf_counter() - w0
+            rot, pos = pose_errors(np.load(out / "cameras.npz")["w2c"], gt["w2c"])
+            gt_mesh = trimesh.load(capture / "gt_mesh.ply", process=False)
+            part = object_part(mesh)
+            cd = mesh_chamfer(part, gt_mesh, 50_000) if len(part.faces) else float("nan")
+            row = {"object": obj, "variant": variant, "minutes": wall / 60, "rot_deg_median": float(np.median(rot)),
+                   "centre_mm_median": 1e3 * float(np.median(pos)), "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
+                   "holdout_psnr_object": metrics["holdout_psnr_object"]}
+            (out / "poses.json").write_text(json.dumps(row, indent=1))
+            rows.append(row)
+    print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm  overrides {' '.join(args.set) or '-'}")
+    print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'CD mm':>7s} {'% diag':>7s}")
+    for r in rows:
+        print(f"{r['object']:14s} {r['variant']:10s} {r['minutes']:6.1f} {r['rot_deg_median']:10.2f} {r['centre_mm_median']:11.2f} "
+              f"{r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
