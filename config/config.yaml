@@ -51,6 +51,7 @@ fit:
   iterations_rt: 30         # LBFGS iterations of stage 1 (R, T only)
   iterations_all: 100       # LBFGS iterations of stage 2 (everything), run twice around a PnP re-initialisation
   reject_factor: 1.5        # drop frames with reprojection error > 1.5 x the sequence median, refit (0: off; not in the paper)
+  extrapolate_frames: 0     # unobserved end frames continue the observed angular velocity for up to this many frames (0: hold)
   share_hand_params: true   # false: pose and shape per frame (paper appendix)
   focal_px: null            # null: f = focal_factor * min(H, W), principal point at the centre
   focal_factor: 1.2

@@ -89,6 +89,8 @@ class FitConfig:
     iterations_all: int = 100  # LBFGS iterations, stage 2 (everything), run twice with a PnP re-initialisation
     reject_factor: float = 1.5  # frames whose reprojection error exceeds this x the sequence median are dropped
     # (cameras interpolated) and stage 2 runs again; 0 disables. Not in the paper: MediaPipe garbles palm-facing frames
+    extrapolate_frames: int = 0  # unobserved frames before the first / after the last observation continue the nearest
+    # observed frames' angular velocity for up to this many frames (then hold); 0: hold the nearest camera
     share_hand_params: bool = True  # false: theta, beta per frame (paper appendix)
     focal_px: float | None = None  # None: f = focal_factor * min(H, W)
     focal_factor: float = 1.2

@@ -149,6 +149,24 @@ def test_unobserved_frames_are_interpolated(model, truth):
     assert np.isfinite(fit.R).all() and _rotation_error_deg(fit.R[4:6], truth["R"][4:6]).max() < 5
 
 
+def test_end_frames_extrapolated_at_constant_rate():
+    n, rate = 20, np.array([0.02, 0.1, -0.03])  # rad per frame, constant: the extrapolation is exact
+    R = np.stack([(Rotation.from_rotvec(rate * t) * Rotation.from_rotvec([0.3, -0.2, 1.0])).as_matrix() for t in range(n)])
+    T = np.tile([0.01, -0.02, 0.4], (n, 1))
+    observed = np.zeros(n, bool)
+    observed[6:14] = True
+    Ri, Ti = interpolate_cameras(R * observed[:, None, None], T * observed[:, None], observed, extrapolate_frames=4)
+    assert _rotation_error_deg(Ri[2:18], R[2:18]).max() < 1e-6  # within 4 frames of the observed ones
+    assert _rotation_error_deg(Ri[:3], np.repeat(R[2:3], 3, 0)).max() < 1e-6  # held beyond
+    assert _rotation_error_deg(Ri[18:], np.repeat(R[17:18], 2, 0)).max() < 1e-6
+    np.testing.assert_allclose(Ti, T)
+    held, _ = interpolate_cameras(R * observed[:, None, None], T * observed[:, None], observed)  # default: hold
+    assert _rotation_error_deg(held[:6], np.repeat(R[6:7], 6, 0)).max() < 1e-6
+    sparse = observed & ((np.arange(n) < 7) | (np.arange(n) > 11))  # frames 6, 12, 13: < 3 observed near the start
+    Rs, _ = interpolate_cameras(R * sparse[:, None, None], T * sparse[:, None], sparse, extrapolate_frames=4)
+    assert _rotation_error_deg(Rs[:6], np.repeat(R[6:7], 6, 0)).max() < 1e-6
+
+
 def test_cameras_sphere_is_consistent(model, truth):
     w2c = np.tile(np.eye(4), (N, 1, 1))
     w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]

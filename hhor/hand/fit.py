@@ -15,7 +15,8 @@ replaced by the Cauchy loss (quadratic below s, logarithmic above), which makes 
 outliers; E_t uses squared differences (a smooth energy for LBFGS), divided by the frame gap so that a
 smooth motion costs the same across missed or rejected frames. Frames without a detection take no part
 in the optimisation: their cameras are interpolated afterwards (SLERP of R, linear T, the nearest observed
-camera before the first / after the last observation) and flagged ``observed = False``.
+camera before the first / after the last observation, optionally turned on at the observed rotation rate:
+``extrapolate_frames``) and flagged ``observed = False``.
 
 Optimisation (torch, float64, LBFGS with strong-Wolfe line search): every observed frame is initialised by
 PnP against the keypoints of the initial hand (the model's mean pose ``hands_mean``, β = 0), choosing among
@@ -47,6 +48,7 @@ from hhor.hand.keypoints import Keypoints
 from hhor.hand.model import NUM_BETAS, NUM_POSE, HandLayer, HandModelData, axis_angle_to_matrix
 
 PALM = [0, 5, 9, 13, 17]  # wrist and finger MCPs: nearly rigid and nearly coplanar whatever the grasp
+EXTRAPOLATE_WINDOW = 6  # frames: the observed ones this close to an end give the rotation rate continued past it
 
 
 @dataclass
@@ -234,9 +236,12 @@ def pnp_pose(points: np.ndarray, uv: np.ndarray, conf: np.ndarray, K: np.ndarray
 
 
 # -------------------------------------------------------------------------------------------------- interpolation
-def interpolate_cameras(R: np.ndarray, T: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fill the cameras of unobserved frames: SLERP of R and linear T between the nearest observed frames,
-    the nearest observed camera before the first / after the last one. R (N, 3, 3), T (N, 3), observed (N,)."""
+def interpolate_cameras(R: np.ndarray, T: np.ndarray, observed: np.ndarray, extrapolate_frames: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Fill the cameras of unobserved frames: SLERP of R and linear T between the nearest observed frames.
+    Before the first / after the last observed frame: the nearest observed camera, its rotation turned on at the
+    constant angular velocity between it and the farthest observed frame within :data:`EXTRAPOLATE_WINDOW` frames
+    (at least 3 observed there, else held) for at most ``extrapolate_frames`` frames, then held (0: held
+    throughout); T is held. R (N, 3, 3), T (N, 3), observed (N,)."""
     idx = np.flatnonzero(observed)
     if idx.size == 0:
         raise ValueError("no observed frame to interpolate cameras from")
@@ -244,6 +249,15 @@ def interpolate_cameras(R: np.ndarray, T: np.ndarray, observed: np.ndarray) -> t
     tc = np.clip(t, idx[0], idx[-1])
     R_out = Slerp(idx, Rotation.from_matrix(R[idx]))(tc).as_matrix() if idx.size > 1 else np.repeat(R[idx], len(R), 0)
     T_out = np.stack([np.interp(tc, idx, T[idx, k]) for k in range(3)], axis=1)
+    if extrapolate_frames > 0 and idx.size > 1:
+        for end, outside in ((idx[0], t < idx[0]), (idx[-1], t > idx[-1])):
+            near = idx[np.abs(idx - end) <= EXTRAPOLATE_WINDOW]
+            if near.size < 3:  # too few observations near the end for a rate: hold
+                continue
+            far = near[np.argmax(np.abs(near - end))]  # the window's observed frame farthest from the end
+            omega = (Rotation.from_matrix(R[end]) * Rotation.from_matrix(R[far]).inv()).as_rotvec() / (end - far)
+            steps = np.clip(t[outside] - end, -extrapolate_frames, extrapolate_frames)
+            R_out[outside] = (Rotation.from_rotvec(steps[:, None] * omega) * Rotation.from_matrix(R[end])).as_matrix()
     R_out[idx], T_out[idx] = R[idx], T[idx]
     return R_out, T_out
 
@@ -343,7 +357,7 @@ def _assemble(energy: SequenceEnergy, kp: Keypoints, obs: np.ndarray, K, model, 
     observed[obs] = True
     R, T = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
     R[obs], T[obs] = R_obs, T_obs
-    R, T = interpolate_cameras(R, T, observed)
+    R, T = interpolate_cameras(R, T, observed, energy.cfg.extrapolate_frames)
     keypoints = np.einsum("nij,nkj->nki", R, hand_kp) + T[:, None]
     joints = np.einsum("nij,nkj->nki", R, hand_j) + T[:, None]
     uv_hat = keypoints[..., :2] / keypoints[..., 2:3] * np.diag(K)[:2] + K[:2, 2]

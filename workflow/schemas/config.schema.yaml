@@ -62,6 +62,7 @@ properties:
       iterations_rt: {type: integer, minimum: 0}
       iterations_all: {type: integer, minimum: 0}
       reject_factor: {type: number, minimum: 0}
+      extrapolate_frames: {type: integer, minimum: 0}
       share_hand_params: {type: boolean}
       focal_px: {type: ["number", "null"], exclusiveMinimum: 0}
       focal_factor: {type: number, exclusiveMinimum: 0}
