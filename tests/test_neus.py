@@ -9,7 +9,7 @@ import torch
 
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance
-from hhor.neus.data import pixel_rays, toy_scene
+from hhor.neus.data import pixel_rays, sphere_footprint, toy_scene
 from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
@@ -136,6 +136,29 @@ def test_guided_sampler_fractions_and_resume():
     assert np.allclose(s.fractions(100), [0.1, 0.1, 0.8])
 
 
+def test_samplers_draw_only_pixels_whose_rays_cross_the_sphere():
+    scene = toy_scene(n_frames=3, size=24)
+    footprint = sphere_footprint(scene.K, scene.c2w, scene.hw)
+    # independent check: the angle between a pixel's ray and the direction to the centre vs the sphere's half-angle
+    K, c2w = scene.K.numpy(), scene.c2w.numpy()
+    v, u = np.mgrid[0:24, 0:24] + 0.5
+    for i in range(3):
+        d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1) @ c2w[i, :3, :3].T
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        o = c2w[i, :3, 3]
+        to_centre = -o / np.linalg.norm(o)
+        inside = np.arccos(np.clip(d @ to_centre, -1, 1)) < np.arcsin(1.0 / np.linalg.norm(o))
+        assert (footprint[i] == inside).mean() > 0.995
+    assert 0.05 < footprint.mean() < 0.95
+    labels = scene.labels.numpy()
+    for kw in ({"start": None, "end": None}, {}):
+        sampler = GuidedRaySampler(labels, total_steps=10, eligible=footprint, **kw)
+        drawn = sampler.sample(4000).numpy()
+        assert footprint.reshape(-1)[drawn].all()
+    uniform = GuidedRaySampler(labels, total_steps=10, start=None, end=None, eligible=footprint)
+    assert len(np.unique(uniform.sample(20000).numpy())) > 0.9 * footprint.sum()  # all eligible pixels are reachable
+
+
 TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
 
 
@@ -193,6 +216,51 @@ def test_mesh_of_analytic_sphere_has_right_radius():
 
     mesh = trimesh.Trimesh(verts, faces)
     assert mesh.volume > 0  # outward-facing
+
+
+def test_mesh_is_taken_through_the_mean_code_warp():
+    """The deformation field's common drift (gauge) must not move the mesh off the cameras' frame: a warp that
+    translates every point by t gives f(x + t), so the mesh of the init sphere (radius 0.5) is centred at −t."""
+    from hhor.neus.deformation import DeformationField
+    from hhor.neus.mesh import extract_mesh
+    from hhor.neus.renderer import NeuSRenderer
+
+    torch.manual_seed(0)
+    model = NeuSRenderer(make_field("grid"), 4, DeformationField(4))
+    t = torch.tensor([0.2, -0.1, 0.05])
+    with torch.no_grad():
+        model.deformation.net[-1].weight.zero_()
+        model.deformation.net[-1].bias.copy_(torch.cat([torch.zeros(3), t]))
+    mesh = extract_mesh(model, np.diag([2.0, 2.0, 2.0, 1.0]), 48)
+    centre = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    assert np.allclose(centre, -2.0 * t.numpy(), atol=0.03)  # metres: scale_mat scales by 2
+    assert set(np.unique(mesh.vertex_attributes["label"])) <= {1, 2}
+
+
+def test_vertex_labels_inside_reads_the_feature_below_the_surface():
+    from hhor.neus.mesh import vertex_labels
+
+    field = make_field("grid")
+    with torch.no_grad():  # feature channel 0 = relu(x₀); semantic logits: hand 1e-3, object relu(feature₀)
+        field.sdf_net[0].weight[0].zero_()
+        field.sdf_net[0].weight[0, 0] = 1.0
+        field.sdf_net[0].bias[0] = 0.0
+        field.sdf_net[-1].weight.zero_()
+        field.sdf_net[-1].weight[1, 0] = 1.0
+        field.semantic_head[0].weight.zero_()
+        field.semantic_head[0].bias.zero_()
+        field.semantic_head[0].weight[0, 0] = 1.0
+        field.semantic_head[2].weight.zero_()
+        field.semantic_head[2].bias.zero_()
+        field.semantic_head[2].weight[2, 0] = 1.0
+        field.semantic_head[2].bias[1] = 1e-3
+        x = torch.tensor([[0.05, 0.0, 0.0]])
+        normal = torch.tensor([[1.0, 0.0, 0.0]])
+        feature = field.geometry(x)[1]
+        assert vertex_labels(field, x, normal, feature).tolist() == [2]
+        assert vertex_labels(field, x, normal, feature, "inside", 0.1).tolist() == [1]  # x₀ − 0.1 < 0: hand
+    with pytest.raises(ValueError):
+        vertex_labels(field, x, normal, feature, "nearest")
 
 
 def test_chamfer_matches_brute_force():

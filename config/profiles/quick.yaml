@@ -2,7 +2,7 @@
 synthesize:
   duration_s: 4.0
 neus:
-  iterations: 100
+  iterations: 300       # enough for the semantic head to label the object (100 was not)
   batch_rays: 128
   n_samples: 16
   n_importance: 16

@@ -125,6 +125,21 @@ def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Ten
     return c2w[:, :3, 3], d / d.norm(dim=-1, keepdim=True)
 
 
+def sphere_footprint(K: torch.Tensor, c2w: torch.Tensor, hw: tuple[int, int], radius: float = 1.0) -> np.ndarray:
+    """Pixels whose rays cross the sphere of ``radius`` about the origin: (N, H, W) bool for cameras ``c2w`` (N, 4, 4).
+
+    A ray o + t·d (t ≥ 0, unit d) crosses it iff its closest approach ``|o + m·d|``, ``m = max(−o·d, 0)``, is < radius.
+    """
+    H, W = hw
+    v, u = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    out = np.zeros((len(c2w), H, W), bool)
+    for i in range(len(c2w)):
+        o, d = pixel_rays(K, c2w[i].expand(H * W, 4, 4), u.reshape(-1), v.reshape(-1))
+        m = torch.clamp(-(o * d).sum(-1, keepdim=True), min=0.0)
+        out[i] = ((o + m * d).norm(dim=-1) < radius).reshape(H, W).numpy()
+    return out
+
+
 def toy_scene(n_frames: int = 6, size: int = 24) -> Scene:
     """A tiny unit-sphere-normalised scene for tests and benchmarks: a red ball (object, label 2) of radius 0.4
     seen by ``n_frames`` ``size``×``size`` cameras on a ring of radius 3; frame 3 is held out."""

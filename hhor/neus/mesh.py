@@ -1,7 +1,8 @@
 """Mesh extraction: marching cubes of the canonical SDF, per-vertex colour and semantic label, in metres.
 
 The PLY has vertex colours and a per-vertex ``label`` property (1 hand, 2 object: argmax of the semantic head over
-the two foreground classes), and is written in the hand-canonical frame (``x_world = scale_mat · x_normalised``).
+the two foreground classes, see :func:`vertex_labels`), and is written in the hand-canonical frame
+(``x_world = scale_mat · x_normalised``).
 """
 
 from __future__ import annotations
@@ -34,26 +35,52 @@ def marching_cubes_sdf(volume: np.ndarray, bound: float = 1.0, level: float = 0.
     return verts - bound, faces
 
 
-@torch.no_grad()
-def extract_mesh(renderer, scale_mat: np.ndarray, resolution: int, out_path: str | Path | None = None, chunk: int = 65536) -> trimesh.Trimesh:
-    """Mesh of a trained :class:`~hhor.neus.renderer.NeuSRenderer`'s canonical SDF, in metres.
+LABEL_MODES = ("surface", "inside")
 
+
+@torch.no_grad()
+def vertex_labels(field, x: torch.Tensor, normal: torch.Tensor, feature: torch.Tensor, mode: str = "surface",
+                  offset: float = 0.0) -> torch.Tensor:
+    """Per-vertex label (P,) 1 hand / 2 object: argmax of the semantic head over the two foreground classes.
+
+    ``mode="surface"``: the head on the vertex's own feature (P, F). ``mode="inside"``: on the feature at
+    ``x − offset·n`` (unit outward normal ``n`` (P, 3), ``offset`` in normalised units), just inside the surface.
+    """
+    if mode not in LABEL_MODES:
+        raise ValueError(f"unknown label mode {mode!r}; known: {', '.join(LABEL_MODES)}")
+    if mode == "inside" and offset > 0:
+        feature = field.geometry(x - offset * normal)[1]
+    return field.semantic(feature)[:, 1:].argmax(-1) + 1
+
+
+@torch.no_grad()
+def extract_mesh(renderer, scale_mat: np.ndarray, resolution: int, out_path: str | Path | None = None, chunk: int = 65536,
+                 label_mode: str = "surface", label_offset: float = 0.0) -> trimesh.Trimesh:
+    """Mesh of a trained :class:`~hhor.neus.renderer.NeuSRenderer`'s SDF, in metres, in the cameras' frame.
+
+    With a deformation field the SDF is taken through the warp of the mean frame code, ``f(W(x, ē))`` — the
+    geometry as rendered for a frame never trained on — not the bare canonical SDF: the warp has a gauge freedom (a
+    common rigid motion of all frames, undone by the canonical shape, renders the same), and it does drift (10 mm in
+    600 iterations on the orange capture), which would shift the mesh off the hand frame the cameras live in.
     Colour: the colour head at each vertex viewed along its inward normal with the mean appearance code.
+    Labels: :func:`vertex_labels` (``label_mode``, ``label_offset``).
     Returns the mesh (``vertex_attributes['label']``), and writes it as PLY to ``out_path`` if given.
     """
     renderer.eval()
     field = renderer.field
     device = next(renderer.parameters()).device
-    volume = sdf_volume(field.sdf, resolution, device=device, chunk=chunk)
+    warp = lambda p: renderer.warp(p, None)
+    volume = sdf_volume(lambda p: field.sdf(warp(p)), resolution, device=device, chunk=chunk)
     verts, faces = marching_cubes_sdf(volume)
     colors, labels = [], []
     for i in range(0, len(verts), chunk):
-        x = torch.tensor(verts[i:i + chunk], dtype=torch.float32, device=device)
+        x = warp(torch.tensor(verts[i:i + chunk], dtype=torch.float32, device=device))
+        # ∇f in the canonical frame (the warp is near-rigid; as in the renderer, its Jacobian is left out)
         _, feature, grad = field.geometry_with_gradient(x, create_graph=False)
         normal = torch.nn.functional.normalize(grad, dim=-1)
         code = renderer.appearance.weight.mean(0, keepdim=True).expand(len(x), -1)
         colors.append(field.color(x, normal, -normal, feature.detach(), code).cpu().numpy())
-        labels.append(field.semantic(feature.detach())[:, 1:].argmax(-1).cpu().numpy() + 1)
+        labels.append(vertex_labels(field, x, normal, feature.detach(), label_mode, label_offset).cpu().numpy())
     verts_m = verts * scale_mat[0, 0] + scale_mat[:3, 3]
     rgba = np.concatenate([np.clip(np.concatenate(colors) * 255, 0, 255), np.full((len(verts), 1), 255)], 1).astype(np.uint8)
     mesh = trimesh.Trimesh(verts_m, faces, vertex_colors=rgba, process=False)

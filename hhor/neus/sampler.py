@@ -128,16 +128,24 @@ class GuidedRaySampler:
 
     Fractions of (background, hand, object) go from ``start`` to ``end`` as ``step / total_steps`` goes 0 -> 1.
     ``start = end = None`` draws pixels uniformly instead. A class with no pixels gives its share to the others.
-    The step counter and random state are in :meth:`state_dict`, so the schedule survives a resume.
+    Only ``eligible`` pixels are ever drawn (those whose rays cross the bounding sphere: the others see nothing
+    of the scene and would only teach empty space already outside it). The step counter and random state are in
+    :meth:`state_dict`, so the schedule survives a resume.
 
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
+        eligible: (N, H, W) bool, or None for every pixel.
     """
 
-    def __init__(self, labels: np.ndarray, total_steps: int, start=(0.35, 0.35, 0.30), end=(0.10, 0.10, 0.80), seed: int = 0):
+    def __init__(self, labels: np.ndarray, total_steps: int, start=(0.35, 0.35, 0.30), end=(0.10, 0.10, 0.80), seed: int = 0,
+                 eligible: np.ndarray | None = None):
         flat = np.asarray(labels).reshape(-1)
+        keep = np.ones(flat.size, bool) if eligible is None else np.asarray(eligible, bool).reshape(-1)
+        if keep.shape != flat.shape:
+            raise ValueError(f"eligible mask has {keep.size} pixels, labels {flat.size}")
         self.n_pixels = flat.size
-        self.by_class = [torch.from_numpy(np.flatnonzero(flat == c).astype(np.int64)) for c in range(3)]
+        self.pixels = torch.from_numpy(np.flatnonzero(keep).astype(np.int64))
+        self.by_class = [torch.from_numpy(np.flatnonzero((flat == c) & keep).astype(np.int64)) for c in range(3)]
         self.total_steps = max(int(total_steps), 1)
         self.start = None if start is None else np.asarray(start, float)
         self.end = None if end is None else np.asarray(end, float)
@@ -147,7 +155,7 @@ class GuidedRaySampler:
     def fractions(self, step: int | None = None) -> np.ndarray:
         """(3,) class fractions at ``step`` (default: the current one)."""
         if self.start is None:
-            return np.array([len(c) for c in self.by_class], float) / self.n_pixels
+            return np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)
         p = min((self.step if step is None else step) / self.total_steps, 1.0)
         f = (1 - p) * self.start + p * self.end
         f = f * np.array([len(c) > 0 for c in self.by_class])
@@ -156,7 +164,7 @@ class GuidedRaySampler:
     def sample(self, n: int) -> torch.Tensor:
         """(n,) flat pixel indices into the (N, H, W) label volume; advances the schedule by one step."""
         if self.start is None:
-            idx = torch.randint(self.n_pixels, (n,), generator=self.generator)
+            idx = self.pixels[torch.randint(len(self.pixels), (n,), generator=self.generator)]
         else:
             counts = np.floor(self.fractions() * n).astype(int)
             counts[int(np.argmax(self.fractions()))] += n - counts.sum()

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from hhor.config import NeusConfig
 from hhor.neus import losses
-from hhor.neus.data import Scene, load_scene, pixel_rays
+from hhor.neus.data import Scene, load_scene, pixel_rays, sphere_footprint
 from hhor.neus.deformation import DeformationField
 from hhor.neus.fields import make_field
 from hhor.neus.optim import RowSparseAdam
@@ -105,7 +105,8 @@ class Trainer:
         self.base_lrs = [g["lr"] for g in groups]
         train_labels = scene.labels[scene.train_ids].numpy()
         start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
-        self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, **start_end)
+        eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
+        self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, **start_end)
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)
