@@ -8,14 +8,19 @@ min_version("9.0")
 configfile: "config/config.yaml"
 
 
+report: "workflow/report/workflow.rst"
+
+
 include: "workflow/rules/common.smk"
 include: "workflow/rules/capture.smk"
 include: "workflow/rules/frames.smk"
 include: "workflow/rules/hand.smk"
 include: "workflow/rules/masks.smk"
 include: "workflow/rules/neus.smk"
+include: "workflow/rules/post.smk"
+include: "workflow/rules/evaluate.smk"
 
 
 rule all:
     input:
-        expand("results/{obj}/frames", obj=OBJECTS),
+        "results/table1.csv",

@@ -1,7 +1,7 @@
 """Video files and images on disk: reading, writing, and finding a capture's files.
 
 A capture directory holds ``video.mp4`` or ``video.MOV`` (any case) and the empty-background photo
-``bg.jpg`` or ``bg.png``. Images are handled as RGB uint8 arrays (H, W, 3).
+``bg.jpg`` or ``bg.png``, and optionally the object's ground-truth mesh ``gt_mesh.(ply|obj|glb)``. Images are handled as RGB uint8 arrays (H, W, 3).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import numpy as np
 
 VIDEO_NAMES = ("video.mp4", "video.MOV", "video.mov", "video.MP4")
 BACKGROUND_NAMES = ("bg.jpg", "bg.png", "bg.jpeg", "bg.JPG", "bg.PNG")
+GT_MESH_NAMES = ("gt_mesh.ply", "gt_mesh.obj", "gt_mesh.glb", "gt_mesh.gltf", "gt_mesh.off", "gt_mesh.stl")
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,11 @@ def find_capture_files(capture_dir: str | Path) -> CaptureFiles:
             "(a photo of the empty scene taken from the same camera position)"
         )
     return CaptureFiles(video, bg)
+
+
+def find_gt_mesh(capture_dir: str | Path) -> Path | None:
+    """The ground-truth mesh of a capture (``gt_mesh.*``), or None when it has none."""
+    return next((Path(capture_dir) / n for n in GT_MESH_NAMES if (Path(capture_dir) / n).is_file()), None)
 
 
 @dataclass(frozen=True)

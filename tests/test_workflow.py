@@ -1,4 +1,5 @@
-"""End to end through Snakemake on a tiny config: two synthetic captures rendered, then their frames."""
+"""End to end through Snakemake on a tiny config: synthetic captures rendered, their frames, then the whole chain
+to ``results/table1.csv`` with the quick budget (GT cameras and masks, the default), and the HTML report."""
 
 import json
 import shutil
@@ -19,8 +20,8 @@ def workdir(tmp_path_factory):
     work = tmp_path_factory.mktemp("workflow")
     shutil.copytree(ROOT / "config", work / "config")
     tiny = {
-        "dataset": {"only": ["pingpong", "card"]},
-        "synthesize": {"width": 192, "height": 144, "duration_s": 1.0},
+        "dataset": {"only": ["bottle", "david", "card"]},
+        "synthesize": {"width": 192, "height": 144, "duration_s": 2.0, "hand_distance_m": 0.33},
         "frames": {"fps": 6.0},
     }
     (work / "tiny.yaml").write_text(yaml.safe_dump(tiny))
@@ -29,26 +30,27 @@ def workdir(tmp_path_factory):
 
 def _snakemake(work, *targets, check=True):
     # targets first: --configfile takes several values
-    cmd = [str(SNAKEMAKE), *targets, "-s", str(ROOT / "Snakefile"), "--cores", "2", "--configfile", "tiny.yaml"]
+    cmd = [str(SNAKEMAKE), *targets, "-s", str(ROOT / "Snakefile"), "--cores", "2",
+           "--configfile", str(ROOT / "config/profiles/quick.yaml"), "tiny.yaml"]
     return subprocess.run(cmd, cwd=work, capture_output=True, text=True, check=False)
 
 
 def test_render_and_extract_two_objects(workdir):
-    run = _snakemake(workdir, "results/pingpong/frames", "results/card/frames")
+    run = _snakemake(workdir, "results/bottle/frames", "results/card/frames")
     assert run.returncode == 0, run.stderr[-3000:]
-    for obj in ("pingpong", "card"):
+    for obj in ("bottle", "card"):
         cap = workdir / "data" / "synthetic" / obj
         gt = np.load(cap / "gt" / "capture.npz")
         labels = np.load(cap / "gt" / "semantic.npz")["labels"]
-        assert labels.shape == (30, 144, 192)
+        assert labels.shape == (60, 144, 192)
         assert set(np.unique(labels)) >= {0, 1, 2}
-        assert gt["w2c"].shape == (30, 4, 4) and gt["keypoints_2d"].shape == (30, 21, 2)
+        assert gt["w2c"].shape == (60, 4, 4) and gt["keypoints_2d"].shape == (60, 21, 2)
         meta = json.loads((workdir / "results" / obj / "frames" / "frames.json").read_text())
-        assert meta["source_indices"] == [0, 5, 10, 15, 20, 25]
-        assert len(list((workdir / "results" / obj / "frames" / "images").glob("*.png"))) == 6
+        assert meta["source_indices"] == list(range(0, 60, 5))
+        assert len(list((workdir / "results" / obj / "frames" / "images").glob("*.png"))) == 12
         assert (workdir / "logs" / "synthesize_capture" / f"{obj}.log").is_file()
     # Nothing left to do: a second run does not redo finished work.
-    again = _snakemake(workdir, "results/pingpong/frames", "-n")
+    again = _snakemake(workdir, "results/bottle/frames", "-n")
     assert again.returncode == 0 and "Nothing to be done" in again.stdout + again.stderr
 
 
@@ -57,3 +59,51 @@ def test_bad_config_key_is_reported(workdir):
     cmd = [str(SNAKEMAKE), "-s", str(ROOT / "Snakefile"), "-n", "--configfile", "bad.yaml"]
     run = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
     assert run.returncode != 0 and "fsp" in run.stdout + run.stderr
+
+
+def test_table1_on_two_objects_then_rerun_one(workdir):
+    run = _snakemake(workdir, "results/table1.csv")
+    assert run.returncode == 0, run.stderr[-3000:]
+    import pandas as pd
+
+    table = pd.read_csv(workdir / "results" / "table1.csv", index_col="object")
+    assert list(table.index) == ["bottle", "david", "mean_daily", "mean_sculpture", "mean"]  # card has no GT
+    for obj in ("bottle", "david"):
+        for variant in ("vanilla", "ours"):
+            ev = json.loads((workdir / "results" / obj / "eval" / f"{variant}.json").read_text())
+            assert table.loc[obj, f"cd_{variant}"] == pytest.approx(ev["cd"], rel=1e-5)
+            assert ev["cd"] > 0 and 0 <= ev["fscore_1"] <= ev["fscore_2"] <= 1
+            assert (workdir / "results" / obj / "neus" / variant / "object_filled.ply").is_file()
+    assert table.loc["mean", "cd_ours"] == pytest.approx(table.loc[["bottle", "david"], "cd_ours"].mean(), rel=1e-5)
+    assert (table.loc[["bottle", "david"], "cameras"] == "groundtruth").all()
+
+    # A per-object override in the sheet reruns that object only.
+    sheet = workdir / "config" / "objects.tsv"
+    lines = sheet.read_text().splitlines()
+    lines[0] += "\toverrides"
+    lines = [line + ("\tneus.iterations=60" if line.startswith("david\t") else "\t" if i else "") for i, line in enumerate(lines)]
+    sheet.write_text("\n".join(lines) + "\n")
+    dry = _snakemake(workdir, "results/table1.csv", "-n")
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    train = [job for job in (dry.stdout + dry.stderr).split("rule ")[1:] if job.startswith("train_neus:")]
+    assert len(train) == 2 and all("obj=david" in job for job in train), dry.stdout[-3000:]
+
+    report = _snakemake(workdir, "results/table1.csv", "--report", "report.html")
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert (workdir / "report.html").stat().st_size > 10_000
+
+
+def test_real_capture_with_groundtruth_cameras_is_refused(workdir, tmp_path):
+    cap = tmp_path / "mug"
+    cap.mkdir()
+    (cap / "video.mp4").write_bytes(b"")  # only located in a dry run, never read
+    (cap / "bg.png").write_bytes(b"")
+    (workdir / "mine.tsv").write_text(f"id\tname\tsubset\thas_gt\tsource\nmug\tMug\tdaily\tfalse\t{cap}\n")
+    (workdir / "mine.yaml").write_text(yaml.safe_dump({"dataset": {"objects": "mine.tsv", "only": []}}))
+    cmd = [str(SNAKEMAKE), "results/mug/neus/ours/mesh.ply", "-n", "-s", str(ROOT / "Snakefile"), "--configfile", "mine.yaml"]
+    run = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    assert run.returncode != 0 and "real capture" in run.stdout + run.stderr and "neus.cameras: tracked" in run.stdout + run.stderr
+    tracked = cmd + [str(ROOT / "config/profiles/tracked.yaml")]
+    run = subprocess.run(tracked, cwd=workdir, capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert "fit_hand" in run.stdout and "make_masks" in run.stdout

@@ -5,7 +5,7 @@ rule extract_frames:
     input:
         unpack(capture_inputs),
     output:
-        directory("results/{obj}/frames"),
+        report(directory("results/{obj}/frames"), patterns=["preview.jpg"], category="Frames", subcategory="{obj}"),
     params:
         capture_dir=lambda wc: capture_dir(wc.obj),
         frames=params_of("frames"),

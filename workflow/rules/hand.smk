@@ -14,8 +14,8 @@ rule detect_keypoints:
         overlay=report("results/{obj}/hand/keypoints.jpg", category="Hand tracking", subcategory="{obj}"),
     params:
         capture_dir=ground_truth_dir,
-        keypoints=config["keypoints"],
-        hand=config["hand"],
+        keypoints=params_of("keypoints"),
+        hand=params_of("hand"),
     log:
         "logs/detect_keypoints/{obj}.log",
     threads: 1
@@ -35,9 +35,9 @@ rule fit_hand:
         picture=report("results/{obj}/hand/fit.jpg", category="Hand tracking", subcategory="{obj}"),
     params:
         capture_dir=ground_truth_dir,
-        fit=config["fit"],
-        keypoints=config["keypoints"],
-        hand=config["hand"],
+        fit=params_of("fit"),
+        keypoints=params_of("keypoints"),
+        hand=params_of("hand"),
     log:
         "logs/fit_hand/{obj}.log",
     benchmark:
@@ -45,3 +45,21 @@ rule fit_hand:
     threads: 2
     script:
         "../scripts/fit_hand.py"
+
+
+use rule fit_hand as fit_hand_per_frame with:
+    output:
+        fit="results/{obj}/hand/per_frame/fit.npz",
+        cameras="results/{obj}/hand/per_frame/cameras.npz",
+        cameras_sphere="results/{obj}/hand/per_frame/cameras_sphere.npz",
+        metrics="results/{obj}/hand/per_frame/metrics.json",
+        picture=report("results/{obj}/hand/per_frame/fit.jpg", category="Hand tracking", subcategory="{obj}"),
+    params:
+        capture_dir=ground_truth_dir,
+        fit=lambda wc: {**object_config(wc.obj, "fit"), "share_hand_params": False},
+        keypoints=params_of("keypoints"),
+        hand=params_of("hand"),
+    log:
+        "logs/fit_hand_per_frame/{obj}.log",
+    benchmark:
+        "benchmarks/fit_hand_per_frame/{obj}.tsv"

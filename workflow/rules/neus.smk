@@ -7,16 +7,28 @@ wildcard_constraints:
     variant="|".join(NEUS_VARIANTS),
 
 
+def _needs_synthetic(obj, key, value, alternative):
+    if obj not in SYNTHETIC:
+        raise ValueError(f"object {obj!r} is a real capture ({capture_dir(obj)}) without ground truth: neus.{key}: {value} "
+                         f"needs a synthetic capture; use neus.{key}: {alternative} (config, a profile such as "
+                         f"config/profiles/tracked.yaml, or the sheet's overrides column)")
+
+
 def neus_cameras(wildcards):
-    """Camera directory of an object: GT (synthetic captures) or the tracking stage's output."""
+    """Cameras of an object (cameras.npz + cameras_sphere.npz): GT (synthetic captures) or the tracking stage's."""
     if object_config(wildcards.obj, "neus")["cameras"] == "tracked":
-        return f"results/{wildcards.obj}/hand"
-    return f"results/{wildcards.obj}/neus/cameras_gt"
+        root = f"results/{wildcards.obj}/hand"
+    else:
+        _needs_synthetic(wildcards.obj, "cameras", "groundtruth", "tracked")
+        root = f"results/{wildcards.obj}/neus/cameras_gt"
+    return {"cameras": f"{root}/cameras.npz", "cameras_sphere": f"{root}/cameras_sphere.npz"}
 
 
 def neus_semantics(wildcards):
+    """Semantic maps of an object: the masks stage's output or the rendered GT labels (synthetic captures)."""
     if object_config(wildcards.obj, "neus")["semantics"] == "masks":
-        return f"results/{wildcards.obj}/masks"
+        return f"results/{wildcards.obj}/masks/labels"
+    _needs_synthetic(wildcards.obj, "semantics", "groundtruth", "masks")
     return f"{capture_dir(wildcards.obj)}/gt/semantic.npz"
 
 
@@ -25,7 +37,8 @@ rule groundtruth_cameras:
         frames="results/{obj}/frames",
         gt=lambda wc: f"{capture_dir(wc.obj)}/gt/capture.npz",
     output:
-        directory("results/{obj}/neus/cameras_gt"),
+        cameras="results/{obj}/neus/cameras_gt/cameras.npz",
+        cameras_sphere="results/{obj}/neus/cameras_gt/cameras_sphere.npz",
     params:
         capture_dir=lambda wc: capture_dir(wc.obj),
     log:
@@ -36,8 +49,8 @@ rule groundtruth_cameras:
 
 rule train_neus:
     input:
+        unpack(neus_cameras),
         frames="results/{obj}/frames",
-        cameras=neus_cameras,
         semantics=neus_semantics,
     output:
         checkpoint="results/{obj}/neus/{variant}/checkpoint.pt",

@@ -1,0 +1,21 @@
+"""Snakemake adapter for rule collect_tables: results/{table1,ablation,hand_tracking}.csv."""
+import sys
+from itertools import product
+
+sys.stderr = open(snakemake.log[0], "w")
+
+from hhor.tables import ablation_table, hand_tracking_table, read_json, table1, write_csv
+
+table, objects, variants = snakemake.wildcards.table, snakemake.params.objects, snakemake.params.variants
+if table == "hand_tracking":
+    shared = {o: read_json(p) for o, p in zip(objects, snakemake.input.shared)}
+    per_frame = {o: read_json(p) for o, p in zip(objects, snakemake.input.per_frame)}
+    result = hand_tracking_table(shared, per_frame, snakemake.params.sheet)
+else:
+    # expand() lists the files object-major, variant-minor: the same order as product(objects, variants).
+    evaluations = {key: read_json(p) for key, p in zip(product(objects, variants), snakemake.input.evaluations)}
+    if table == "table1":
+        result = table1(evaluations, snakemake.params.sheet, snakemake.params.sources, tuple(variants))
+    else:
+        result = ablation_table(evaluations, tuple(variants))
+write_csv(result, snakemake.output[0])
