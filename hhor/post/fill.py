@@ -29,7 +29,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from hhor.config import PostConfig
-from hhor.post.meshio import load_mesh, write_mesh
+from hhor.post.meshio import transform_mesh_file
 from hhor.post.preview import views_of
 from hhor.post.split import face_components, submesh, surface_splats
 from hhor.viz import image_grid
@@ -170,13 +170,5 @@ def fill_mesh(in_ply: str | Path, out_ply: str | Path, preview_jpg: str | Path, 
 
     Returns the dict of :func:`fill_holes_with_info`. Errors name the input file.
     """
-    from hhor.video import write_image
-
-    mesh = load_mesh(in_ply, what="object mesh")
-    try:
-        filled, info = fill_holes_with_info(mesh, cfg)
-    except ValueError as err:
-        raise ValueError(f"cannot fill {in_ply}: {err}") from None
-    write_image(preview_jpg, fill_preview(mesh, filled, info))
-    write_mesh(filled, out_ply)
-    return info
+    return transform_mesh_file(in_ply, out_ply, preview_jpg, lambda mesh: fill_holes_with_info(mesh, cfg), fill_preview,
+                               "fill", what="object mesh")

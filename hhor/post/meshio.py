@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import trimesh
@@ -89,6 +89,24 @@ def write_mesh(mesh: trimesh.Trimesh, path: str | Path) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def transform_mesh_file(in_path: str | Path, out_path: str | Path, preview_jpg: str | Path,
+                        step: Callable[[trimesh.Trimesh], tuple[trimesh.Trimesh, dict]],
+                        preview: Callable[[trimesh.Trimesh, trimesh.Trimesh, dict], np.ndarray],
+                        verb: str, **load_kwargs) -> dict:
+    """Read ``in_path`` (:func:`load_mesh` with ``load_kwargs``), apply ``step`` -> (mesh, info), write the preview
+    picture and the mesh atomically; returns ``info``. A ValueError of ``step`` becomes "cannot <verb> <file>: ..."."""
+    from hhor.video import write_image
+
+    mesh = load_mesh(in_path, **load_kwargs)
+    try:
+        out, info = step(mesh)
+    except ValueError as err:
+        raise ValueError(f"cannot {verb} {in_path}: {err}") from None
+    write_image(preview_jpg, preview(mesh, out, info))
+    write_mesh(out, out_path)
+    return info
 
 
 def write_json(data: Any, path: str | Path) -> None:

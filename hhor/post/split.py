@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from hhor.config import PostConfig
-from hhor.post.meshio import load_mesh, write_mesh
+from hhor.post.meshio import transform_mesh_file
 from hhor.post.preview import views_of
 from hhor.viz import LABEL_COLORS, image_grid
 
@@ -113,13 +113,5 @@ def split_mesh(in_ply: str | Path, out_ply: str | Path, preview_jpg: str | Path,
 
     Returns the counts of :func:`split_object_with_info`. Errors name the input file.
     """
-    from hhor.video import write_image
-
-    mesh = load_mesh(in_ply, require_label=True, what="labelled mesh")
-    try:
-        obj, info = split_object_with_info(mesh, cfg)
-    except ValueError as err:
-        raise ValueError(f"cannot split {in_ply}: {err}") from None
-    write_image(preview_jpg, split_preview(mesh, obj, info))
-    write_mesh(obj, out_ply)
-    return info
+    return transform_mesh_file(in_ply, out_ply, preview_jpg, lambda mesh: split_object_with_info(mesh, cfg), split_preview,
+                               "split", require_label=True, what="labelled mesh")
