@@ -11,7 +11,6 @@ error (mm), medians over all frames, without any alignment. ``vanilla`` keeps th
 row). Prints object, variant, minutes, median rotation error (°), median centre error (mm), object Chamfer (mm).
 """
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from bench_neus_quality import neus_config, object_part
+from bench_neus_quality import neus_bench_parser, neus_config, object_part
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
@@ -51,16 +50,9 @@ def pose_errors(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--objects", nargs="+", default=["orange"])
-    ap.add_argument("--variants", nargs="+", default=["vanilla", "camera"])
+    ap = neus_bench_parser(__doc__, ["vanilla", "camera"], "results/bench_neus_poses")
     ap.add_argument("--deg", type=float, default=3.0)
     ap.add_argument("--mm", type=float, default=5.0)
-    ap.add_argument("--profile", default="default")
-    ap.add_argument("--root", default="data/realism/own")
-    ap.add_argument("--work", default="results/bench_neus_poses")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="neus config overrides")
     args = ap.parse_args()
     cfg = neus_config(args.profile, args.set)
     rows = []

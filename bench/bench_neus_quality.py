@@ -31,6 +31,19 @@ from hhor.neus.trainer import train_variant
 REPO = Path(__file__).resolve().parents[1]
 
 
+def neus_bench_parser(doc: str, variants: list[str], work: str) -> argparse.ArgumentParser:
+    """Arguments shared by the NeuS benches: objects, variants, budget profile + overrides, data and work dirs."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--objects", nargs="+", default=["orange"])
+    ap.add_argument("--variants", nargs="+", default=variants)
+    ap.add_argument("--profile", default="default")
+    ap.add_argument("--root", default="data/realism/own")
+    ap.add_argument("--work", default=work)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="neus config overrides")
+    return ap
+
+
 def neus_config(profile: str, overrides: list[str]) -> NeusConfig:
     values = dict(yaml.safe_load((REPO / "config/config.yaml").read_text())["neus"])
     if profile != "default":
@@ -69,15 +82,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--objects", nargs="+", default=["orange"])
-    ap.add_argument("--variants", nargs="+", default=["ours"])
-    ap.add_argument("--profile", default="default")
-    ap.add_argument("--root", default="data/realism/own")
-    ap.add_argument("--work", default="results/bench_neus_quality")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="neus config overrides")
-    args = ap.parse_args()
+    args = neus_bench_parser(__doc__, ["ours"], "results/bench_neus_quality").parse_args()
     cfg = neus_config(args.profile, args.set)
     rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads)
             for obj in args.objects for variant in args.variants]
