@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from hhor.capture.groundtruth import at_frames, has_ground_truth, load_ground_truth
+from hhor.capture.groundtruth import SEMANTIC_FILE, at_frames, has_ground_truth, load_ground_truth, load_semantic_at_frames
 from hhor.config import HandConfig, MasksConfig
 from hhor.eval.masks import GT_FOREARM, mask_ious
 from hhor.frames import load_frames
@@ -29,7 +29,6 @@ from hhor.masks.wrist import wrist_edge_vertices
 from hhor.video import write_image
 from hhor.viz import image_grid, overlay_labels
 
-SEMANTIC_FILE = Path("gt") / "semantic.npz"
 _FIT_KEYS = ("K", "R", "T", "vertices", "faces", "observed")
 
 
@@ -63,12 +62,7 @@ def load_gt_labels(capture_dir: str | Path, source_indices) -> np.ndarray:
     path = Path(capture_dir) / SEMANTIC_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist: masks.source 'groundtruth' needs a synthetic capture")
-    with np.load(path) as data:
-        labels = data["labels"]
-    idx = np.asarray(source_indices, int)
-    if idx.max() >= len(labels):
-        raise ValueError(f"{path} has {len(labels)} frames; the extracted frames need index {idx.max()}")
-    return labels[idx]
+    return load_semantic_at_frames(path, source_indices)
 
 
 def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = MasksConfig(), fit_path: str | Path | None = None, capture_dir: str | Path | None = None, hand_cfg: HandConfig = HandConfig()) -> dict:

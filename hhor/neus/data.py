@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import trimesh
 
-from hhor.capture.groundtruth import at_frames, load_ground_truth
+from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
 from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image
@@ -79,9 +79,7 @@ def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tup
     """(N, H, W) uint8 labels 0/1/2 from a GT ``semantic.npz`` or a directory of PNG label maps."""
     source = Path(source)
     if source.suffix == ".npz":
-        if not source.is_file():
-            raise FileNotFoundError(f"semantic maps {source} do not exist")
-        labels = np.load(source)["labels"][np.asarray(frames_meta["source_indices"])]
+        labels = load_semantic_at_frames(source, frames_meta["source_indices"])
         labels = np.where(labels == 3, 0, labels).astype(np.uint8)  # forearm is background for the object
     else:
         files = [source / f"{i:06d}.png" for i in range(n_frames)]
