@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -187,7 +188,10 @@ class Trainer:
             self.load(ckpt)
         target = self.cfg.iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}
-        bar = tqdm(total=target, initial=start, desc=f"neus {self.variant_name}", unit="it", disable=not progress_bar)
+        # into a log file (not a terminal) a line every 30 s instead of a redraw per iteration
+        interactive = sys.stderr.isatty()
+        bar = tqdm(total=target, initial=start, desc=f"neus {self.variant_name}", unit="it", disable=not progress_bar,
+                   mininterval=0.1 if interactive else 30.0, miniters=None if interactive else 1, ascii=not interactive)
         while self.iteration < target:
             stats = self.step()
             bar.update(1)
