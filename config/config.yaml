@@ -97,6 +97,7 @@ neus:
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
   s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned)
   s_until: 0.5          # fraction of iterations at which the floor reaches s_end
+  guided_weighting: silhouette  # guided sampling: weight rays by uniform/guided class share in the mask+semantic losses (none: plain means, all: colour too)
   weight_mask: 5.0
   weight_eikonal: 0.1
   weight_semantic: 0.1

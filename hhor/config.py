@@ -123,6 +123,7 @@ class NeusConfig:
     variance_init: float = 0.3  # initial s = exp(10·v) (NeuS: 0.3, s = 20)
     s_end: float = 600.0  # scheduled floor of s rises geometrically from exp(10·variance_init) to this; 0: off
     s_until: float = 0.5  # fraction of iterations at which the floor reaches s_end
+    guided_weighting: Literal["none", "silhouette", "all"] = "silhouette"  # guided sampling: which losses get π/q ray weights
     weight_mask: float = 5.0
     weight_eikonal: float = 0.1
     weight_semantic: float = 0.1

@@ -159,6 +159,22 @@ def test_samplers_draw_only_pixels_whose_rays_cross_the_sphere():
     assert len(np.unique(uniform.sample(20000).numpy())) > 0.9 * footprint.sum()  # all eligible pixels are reachable
 
 
+def test_class_weights_make_guided_means_match_uniform_sampling():
+    """A per-pixel loss averaged with π/q weights over a guided batch estimates its mean over all pixels."""
+    rng = np.random.default_rng(0)
+    labels = rng.choice(3, size=(4, 30, 40), p=[0.8, 0.15, 0.05]).astype(np.uint8)
+    loss = np.array([0.1, 1.0, 5.0])[labels] + rng.random(labels.shape)  # per-pixel "loss", class-dependent
+    guided = GuidedRaySampler(labels, total_steps=1, start=(0.1, 0.1, 0.8), end=(0.1, 0.1, 0.8))
+    w = guided.class_weights()
+    idx = guided.sample(200_000).numpy()
+    lab = labels.reshape(-1)[idx]
+    weighted = (loss.reshape(-1)[idx] * w.numpy()[lab]).sum() / w.numpy()[lab].sum()
+    assert abs(weighted - loss.mean()) < 0.02 * loss.mean()
+    assert abs(loss.reshape(-1)[idx].mean() - loss.mean()) > 0.5 * loss.mean()  # the plain mean is far off
+    uniform = GuidedRaySampler(labels, total_steps=1, start=None, end=None)
+    assert torch.allclose(uniform.class_weights(), torch.ones(3))
+
+
 TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
 
 
@@ -308,3 +324,57 @@ def test_holdout_psnr_object_is_over_object_pixels(tmp_path):
     assert metrics["holdout_psnr_object"] == pytest.approx(expect(obj), abs=1e-3)
     assert metrics["holdout_psnr_fg"] == pytest.approx(expect(fg), abs=1e-3)
     assert abs(metrics["holdout_psnr_object"] - metrics["holdout_psnr_fg"]) > 1e-3
+
+
+def _look_at_origin(eye: np.ndarray) -> np.ndarray:
+    """w2c (4, 4) of an OpenCV camera (x right, y down, z forward) at ``eye`` looking at the origin, y-up world."""
+    z = -eye / np.linalg.norm(eye)
+    x = np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    c2w = np.eye(4)
+    c2w[:3, :3], c2w[:3, 3] = np.stack([x, y, z], 1), eye
+    return np.linalg.inv(c2w)
+
+
+def test_view_label_votes_count_visible_faces_only():
+    """Two spheres seen by one camera: a big 'hand' one in front hides a small 'object' one straight behind it,
+    a third one off to the side is visible. The map says object wherever the image shows a sphere's pixels right
+    of centre. Votes go only to faces the rays hit first: the hidden sphere and the back halves get none."""
+    from hhor.neus.mesh import view_label_votes
+
+    front = trimesh.creation.icosphere(3, 0.3)
+    hidden = trimesh.creation.icosphere(3, 0.1).apply_translation([0, 0, 1.0])
+    side = trimesh.creation.icosphere(3, 0.2).apply_translation([-0.8, 0, 0])  # image right (camera x = −world x)
+    mesh = trimesh.util.concatenate([front, hidden, side])
+    parts = np.repeat([0, 1, 2], [len(front.vertices), len(hidden.vertices), len(side.vertices)])
+    K = np.array([[200.0, 0, 80], [0, 200.0, 60], [0, 0, 1]])
+    w2c = _look_at_origin(np.array([0.0, 0.0, -3.0]))[None]
+    labels = np.ones((1, 120, 160), np.uint8)
+    labels[0, :, 80:] = 2
+    votes = view_label_votes(mesh.vertices, mesh.faces, K, w2c, labels, scale=1.0)
+    assert votes[parts == 1].sum() == 0  # occluded by the front sphere
+    cam_z = (mesh.vertices @ w2c[0, :3, :3].T + w2c[0, :3, 3])[:, 2]
+    centre_z = np.array([3.0, 4.0, 3.0])[parts]
+    back = cam_z > centre_z + 0.02
+    assert votes[back].sum() == 0  # back halves face away from the camera
+    assert (votes[parts == 2, 2] > 0).mean() > 0.3 and votes[parts == 2, 1].sum() == 0  # right of centre: object votes only
+    x_img = (mesh.vertices @ w2c[0, :3, :3].T + w2c[0, :3, 3])[:, 0]
+    front_left = (parts == 0) & (cam_z < centre_z - 0.15) & (x_img < -0.05)  # well inside the silhouette
+    assert (votes[front_left, 1] > 0).all() and votes[front_left, 2].sum() == 0
+
+
+def test_weighted_losses_against_direct_formulas():
+    from hhor.neus import losses
+
+    torch.manual_seed(0)
+    opacity, mask = torch.rand(50, 1), (torch.rand(50, 1) > 0.5).float()
+    logits, labels = torch.randn(50, 3), torch.randint(0, 3, (50,))
+    w = torch.rand(50) + 0.1
+    bce = -(mask * torch.log(opacity.clamp(1e-3, 1 - 1e-3)) + (1 - mask) * torch.log(1 - opacity.clamp(1e-3, 1 - 1e-3)))[:, 0]
+    assert torch.allclose(losses.mask_bce(opacity, mask, w), (w * bce).sum() / w.sum(), atol=1e-6)
+    assert torch.allclose(losses.mask_bce(opacity, mask), bce.mean(), atol=1e-6)
+    p = torch.softmax(logits, -1)[torch.arange(50), labels]
+    focal = -(1 - p) * torch.log(p)
+    assert torch.allclose(losses.semantic_focal(logits, labels, ray_weight=w), (w * focal).sum() / w.sum(), atol=1e-6)
+    assert torch.allclose(losses.semantic_focal(logits, labels), focal.mean(), atol=1e-6)

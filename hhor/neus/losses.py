@@ -8,13 +8,19 @@ import torch.nn.functional as F
 
 
 def masked_l1(rgb: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``Σ_r m_r |c_r − ĉ_r|₁ / (3 Σ_r m_r)`` over rays (R, 3) with foreground mask (R, 1)."""
+    """``Σ_r m_r |c_r − ĉ_r|₁ / (3 Σ_r m_r)`` over rays (R, 3) with foreground mask (R, 1) (or mask × ray weight)."""
     return ((rgb - target).abs() * mask).sum() / (3.0 * mask.sum().clamp(min=1.0))
 
 
-def mask_bce(opacity: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Binary cross-entropy between rendered opacity (R, 1) and the foreground mask (R, 1)."""
-    return F.binary_cross_entropy(opacity.clamp(1e-3, 1.0 - 1e-3), mask)
+def mask_bce(opacity: torch.Tensor, mask: torch.Tensor, ray_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Binary cross-entropy between rendered opacity (R, 1) and the foreground mask (R, 1), averaged over rays
+    with optional weights (R,) (``Σ w_r bce_r / Σ w_r``)."""
+    bce = F.binary_cross_entropy(opacity.clamp(1e-3, 1.0 - 1e-3), mask, reduction="none")[:, 0]
+    return _weighted_mean(bce, ray_weight)
+
+
+def _weighted_mean(values: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+    return values.mean() if weight is None else (values * weight).sum() / weight.sum().clamp(min=1e-12)
 
 
 def eikonal(gradients: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
@@ -23,10 +29,12 @@ def eikonal(gradients: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
     return (err * inside).sum() / inside.sum().clamp(min=1.0)
 
 
-def semantic_focal(logits: torch.Tensor, labels: torch.Tensor, gamma: float = 1.0) -> torch.Tensor:
-    """Focal loss ``mean(−(1 − p_y)^γ log p_y)`` of rendered logits (R, C) against labels (R,) (γ = 1 as released)."""
+def semantic_focal(logits: torch.Tensor, labels: torch.Tensor, gamma: float = 1.0,
+                   ray_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Focal loss ``mean(−(1 − p_y)^γ log p_y)`` of rendered logits (R, C) against labels (R,) (γ = 1 as released),
+    optionally weighted per ray (R,)."""
     logp = F.log_softmax(logits, -1).gather(1, labels[:, None].long())[:, 0]
-    return (-(1.0 - logp.exp()) ** gamma * logp).mean()
+    return _weighted_mean(-(1.0 - logp.exp()) ** gamma * logp, ray_weight)
 
 
 def divergence_loss(divergence: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

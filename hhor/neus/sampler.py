@@ -161,6 +161,14 @@ class GuidedRaySampler:
         f = f * np.array([len(c) > 0 for c in self.by_class])
         return f / f.sum()
 
+    def class_weights(self) -> torch.Tensor:
+        """(3,) importance weights ``π_c / q_c`` of the current step: ``π`` the classes' shares of the eligible
+        pixels (uniform sampling), ``q`` :meth:`fractions`. A loss averaged with these per-ray weights has the
+        expectation it has under uniform sampling (1 for every class when sampling uniformly)."""
+        share = np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)
+        q = self.fractions()
+        return torch.from_numpy(np.where(q > 0, share / np.maximum(q, 1e-12), 0.0)).float()
+
     def sample(self, n: int) -> torch.Tensor:
         """(n,) flat pixel indices into the (N, H, W) label volume; advances the schedule by one step."""
         if self.start is None:

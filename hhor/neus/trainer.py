@@ -139,6 +139,7 @@ class Trainer:
 
     def _batch(self):
         H, W = self.scene.hw
+        class_weights = self.sampler.class_weights()
         flat = self.sampler.sample(self.cfg.batch_rays)
         local, pix = flat // (H * W), flat % (H * W)
         frame = torch.from_numpy(self.scene.train_ids)[local]
@@ -147,23 +148,25 @@ class Trainer:
         label = self.scene.labels[frame, v, u].long()
         frame, u, v = frame.to(self.device), u.to(self.device), v.to(self.device)
         rays_o, rays_d = pixel_rays(self.K, self.cameras(frame), u, v)
-        return rays_o, rays_d, frame, rgb.to(self.device), label.to(self.device)
+        return rays_o, rays_d, frame, rgb.to(self.device), label.to(self.device), class_weights[label].to(self.device)
 
     # ----------------------------------------------------------------- training
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms."""
         self.model.train()
         cos_ratio = self._set_schedules()
-        rays_o, rays_d, frame, rgb, label = self._batch()
+        rays_o, rays_d, frame, rgb, label, ray_weight = self._batch()
         out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=True,
                          divergence_points=2048 if self.variant.deformation else 0)
         mask = (label > 0).float()[:, None]
         cfg = self.cfg
+        silhouette_weight = None if cfg.guided_weighting == "none" else ray_weight
+        colour_weight = mask if cfg.guided_weighting != "all" else mask * ray_weight[:, None]
         terms = {
-            "color": losses.masked_l1(out["rgb"], rgb, mask),
-            "mask": losses.mask_bce(out["opacity"], mask),
+            "color": losses.masked_l1(out["rgb"], rgb, colour_weight),
+            "mask": losses.mask_bce(out["opacity"], mask, silhouette_weight),
             "eikonal": losses.eikonal(out["gradients"], out["inside"]),
-            "semantic": losses.semantic_focal(out["semantic"], label),
+            "semantic": losses.semantic_focal(out["semantic"], label, ray_weight=silhouette_weight),
         }
         loss = terms["color"] + cfg.weight_mask * terms["mask"] + cfg.weight_eikonal * terms["eikonal"] + cfg.weight_semantic * terms["semantic"]
         if "divergence" in out:

@@ -112,6 +112,7 @@ properties:
       variance_init: {type: number}
       s_end: {type: number, minimum: 0}
       s_until: {type: number, minimum: 0, maximum: 1}
+      guided_weighting: {enum: [none, silhouette, all]}
       weight_mask: {type: number, minimum: 0}
       weight_eikonal: {type: number, minimum: 0}
       weight_semantic: {type: number, minimum: 0}
