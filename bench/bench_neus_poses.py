@@ -76,7 +76,7 @@ def main() -> None:
             out = work / f"{variant}_{args.deg:g}deg_{args.mm:g}mm"
             w0 = time.perf_counter()
             metrics = train_variant(frames, cams, capture / "gt" / "semantic.npz", out, variant, cfg, threads=args.threads)
-            mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg)
+            mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, capture / "gt" / "semantic.npz")
             wall = time.perf_counter() - w0
             rot, pos = pose_errors(np.load(out / "cameras.npz")["w2c"], gt["w2c"])
             gt_mesh = trimesh.load(capture / "gt_mesh.ply", process=False)

@@ -18,6 +18,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import trimesh
 import yaml
 
@@ -27,6 +28,7 @@ from hhor.frames import extract_frames
 from hhor.neus.data import write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.trainer import train_variant
+from hhor.post.split import OBJECT, submesh
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -55,9 +57,9 @@ def neus_config(profile: str, overrides: list[str]) -> NeusConfig:
 
 
 def object_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Faces of ``mesh`` whose vertices all carry the object label (2)."""
-    label = mesh.vertex_attributes["label"]
-    return trimesh.Trimesh(mesh.vertices, mesh.faces[(label[mesh.faces] == 2).all(1)], process=False)
+    """Faces of ``mesh`` whose vertices all carry the object label (all components: the bench scores the labels
+    and the geometry, not ``split_mesh``'s component filter)."""
+    return submesh(mesh, (np.asarray(mesh.vertex_attributes["label"])[mesh.faces] == OBJECT).all(1))
 
 
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) -> dict:
@@ -69,7 +71,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) 
     out = work / variant
     w0, c0 = time.perf_counter(), time.process_time()
     metrics = train_variant(frames, cameras, capture / "gt" / "semantic.npz", out, variant, cfg, threads=threads)
-    mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg)
+    mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, capture / "gt" / "semantic.npz")
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
     part = object_part(mesh)

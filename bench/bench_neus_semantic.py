@@ -4,7 +4,8 @@ then score the object part of the mesh under several vertex-labelling modes, plu
     python bench/bench_neus_semantic.py --object orange --variant ours --iterations 300 [--scale 0.5]
         [--set key=value ...] [--tag name]
 
-Rows: label mode, object-face fraction, Chamfer (mm) of the object part vs ``gt_mesh.ply`` (no ICP), % of the GT bbox
+Rows: label mode (semantic head at the vertex, just inside it, or ``views``: votes of the training semantic maps),
+object-face fraction, Chamfer (mm) of the object part vs ``gt_mesh.ply`` (no ICP), % of the GT bbox
 diagonal, label accuracy (vertices within ``--tol`` mm of the GT object count as object, the others as hand).
 ``oracle`` labels vertices by that distance rule: the Chamfer floor set by the geometry alone.
 """
@@ -26,6 +27,7 @@ from hhor.frames import extract_frames
 from hhor.neus.data import Scene, load_scene, write_groundtruth_cameras
 from hhor.neus.mesh import extract_mesh
 from hhor.neus.trainer import Trainer
+from hhor.post.split import OBJECT, submesh
 
 
 def downscale(scene: Scene, s: float) -> Scene:
@@ -42,10 +44,9 @@ def downscale(scene: Scene, s: float) -> Scene:
 
 
 def score(mesh: trimesh.Trimesh, labels: np.ndarray, gt: trimesh.Trimesh, gt_obj_vertex: np.ndarray) -> dict:
-    faces = mesh.faces[(labels[mesh.faces] == 2).all(1)]
-    part = trimesh.Trimesh(mesh.vertices, faces, process=False)
-    cd = mesh_chamfer(part, gt, 30_000) if len(faces) else float("nan")
-    return {"object_faces": len(faces) / len(mesh.faces), "chamfer_mm": cd * 1e3, "pct_diag": 100 * cd / bbox_diagonal(gt),
+    faces = (labels[mesh.faces] == OBJECT).all(1)
+    cd = mesh_chamfer(submesh(mesh, faces), gt, 30_000) if faces.any() else float("nan")
+    return {"object_faces": faces.mean(), "chamfer_mm": cd * 1e3, "pct_diag": 100 * cd / bbox_diagonal(gt),
             "label_acc": float(((labels == 2) == gt_obj_vertex).mean())}
 
 
@@ -89,13 +90,16 @@ def main() -> None:
     sem_acc = hits / max(total, 1)
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
     rows = {}
-    for mode, offset in [("surface", 0.0)] + [("inside", o) for o in args.offsets]:
-        mesh = extract_mesh(trainer.model, scene.scale_mat, cfg.mesh_resolution, label_mode=mode, label_offset=offset)
+    train = scene.train_ids
+    views = (scene.K.numpy(), trainer.refined_w2c()[train], scene.labels[train].numpy())
+    for name, mode, offset, v in ([("surface", "surface", 0.0, None)] + [(f"inside{o:g}", "inside", o, None) for o in args.offsets]
+                                  + [("views", "surface", 0.0, views)]):
+        mesh = extract_mesh(trainer.model, scene.scale_mat, cfg.mesh_resolution, label_mode=mode, label_offset=offset, views=v)
         if not rows:
             gt_obj = cKDTree(gt.sample(100_000)).query(mesh.vertices)[0] < args.tol * 1e-3
             rows["oracle"] = score(mesh, np.where(gt_obj, 2, 1), gt, gt_obj)
             mesh.export(out / "mesh.ply")
-        rows[f"{mode}{offset:g}" if offset else mode] = score(mesh, np.asarray(mesh.vertex_attributes["label"]), gt, gt_obj)
+        rows[name] = score(mesh, np.asarray(mesh.vertex_attributes["label"]), gt, gt_obj)
     result = {"object": args.object, "variant": args.variant, "iterations": args.iterations, "tag": args.tag, "set": args.set,
               "minutes": minutes, "psnr_fg": metrics["holdout_psnr_fg"], "psnr_object": metrics["holdout_psnr_object"],
               "semantic_loss": stats.get("semantic"), "rendered_label_acc": sem_acc, "rows": rows}

@@ -106,6 +106,7 @@ neus:
   checkpoint_every: 500
   render_scale: 0.125   # held-out render resolution (fraction of the frame size)
   mesh_resolution: 192
+  mesh_labels: views    # vertex labels: majority of the training semantic maps that see the vertex (head: the semantic head)
   device: auto          # auto: CUDA if available, else CPU
   seed: 0
 

@@ -132,6 +132,7 @@ class NeusConfig:
     checkpoint_every: int = 500
     render_scale: float = 0.125
     mesh_resolution: int = 192
+    mesh_labels: Literal["views", "head"] = "views"  # vertex labels: votes of the semantic maps, or the semantic head
     device: Literal["auto", "cpu", "cuda"] = "auto"
     seed: int = 0
 

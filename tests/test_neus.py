@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+import trimesh
 
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance

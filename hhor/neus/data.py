@@ -94,6 +94,27 @@ def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tup
     return labels
 
 
+def holdout_mask(n: int, every: int) -> np.ndarray:
+    """(n,) bool: the frames held out for evaluation, one in ``every`` (the middle one of each group; none if 0)."""
+    ids = np.arange(n)
+    return ids % every == every // 2 if every > 0 else np.zeros(n, bool)
+
+
+def load_training_views(frames_dir: str | Path, cameras: str | Path, semantics: str | Path,
+                        holdout_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The training frames' semantic maps with their cameras (e.g. a trained variant's refined ``cameras.npz``):
+    K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out frames left out."""
+    meta = json.loads((Path(frames_dir) / "frames.json").read_text())
+    cams = np.load(cameras)
+    K, w2c = cams["K"], cams["w2c"]
+    n = len(meta["source_indices"])
+    if w2c.shape != (n, 4, 4):
+        raise ValueError(f"{cameras}: w2c {w2c.shape}; expected ({n}, 4, 4) for the {n} frames of {frames_dir}")
+    labels = load_semantics(semantics, meta, n, (int(meta["height"]), int(meta["width"])))
+    train = ~holdout_mask(n, holdout_every)
+    return K, w2c[train], labels[train]
+
+
 def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str | Path, holdout_every: int = 10) -> Scene:
     """Read frames, ``cameras.npz`` + ``cameras_sphere.npz`` from ``cameras_dir`` and semantic maps (see module doc)."""
     images, _, meta = load_frames(frames_dir)
@@ -111,7 +132,7 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     c2w = np.linalg.inv(w2c)
     c2w[:, :3, 3] = (c2w[:, :3, 3] - scale_mat[:3, 3]) / scale_mat[0, 0]
     ids = np.arange(n)
-    holdout = ids % holdout_every == holdout_every // 2 if holdout_every > 0 else np.zeros(n, bool)
+    holdout = holdout_mask(n, holdout_every)
     return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
                  torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout], ids[holdout])
 

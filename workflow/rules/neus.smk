@@ -73,6 +73,9 @@ rule train_neus:
 rule extract_mesh:
     input:
         checkpoint="results/{obj}/neus/{variant}/checkpoint.pt",
+        cameras="results/{obj}/neus/{variant}/cameras.npz",
+        frames="results/{obj}/frames",
+        semantics=neus_semantics,
     output:
         "results/{obj}/neus/{variant}/mesh.ply",
     params:

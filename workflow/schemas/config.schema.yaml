@@ -121,6 +121,7 @@ properties:
       checkpoint_every: {type: integer, minimum: 1}
       render_scale: {type: number, exclusiveMinimum: 0, maximum: 1}
       mesh_resolution: {type: integer, minimum: 16}
+      mesh_labels: {enum: [views, head]}
       device: {enum: [auto, cpu, cuda]}
       seed: {type: integer}
   post:

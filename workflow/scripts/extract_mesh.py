@@ -6,4 +6,5 @@ sys.stderr = open(snakemake.log[0], "w")
 from hhor.config import NeusConfig, section
 from hhor.neus.mesh import mesh_from_checkpoint
 
-mesh_from_checkpoint(snakemake.input.checkpoint, snakemake.output[0], section(NeusConfig, snakemake.params.neus, "neus"))
+mesh_from_checkpoint(snakemake.input.checkpoint, snakemake.output[0], section(NeusConfig, snakemake.params.neus, "neus"),
+                     frames_dir=snakemake.input.frames, semantics=snakemake.input.semantics)
