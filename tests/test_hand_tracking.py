@@ -7,7 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from hhor.camera import default_intrinsics, project
 from hhor.config import FitConfig, KeypointsConfig, load_config, stage_config
-from hhor.eval.hand import camera_errors, umeyama
+from hhor.eval.geometry import kabsch_umeyama
+from hhor.eval.hand import camera_errors
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, run_lbfgs
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
@@ -204,12 +205,12 @@ def test_camera_error_after_similarity(truth):
     assert abs(rot[3] - 2.0) < 1e-6 and np.delete(rot, 3).max() < 1e-6 and trans.max() < 1e-6
 
 
-def test_umeyama_against_independent_least_squares():
+def test_similarity_fit_against_independent_least_squares():
     rng = np.random.default_rng(0)
     src = rng.normal(size=(20, 3))
     A = Rotation.from_rotvec([0.2, 0.4, -0.1]).as_matrix()
     dst = 0.8 * src @ A.T + [1, 2, 3] + rng.normal(0, 0.01, (20, 3))
-    s, A_hat, b = umeyama(src, dst)
+    A_hat, b, s = kabsch_umeyama(src, dst, scale=True)
     # independent: minimise the same residual numerically from the answer's neighbourhood
     from scipy.optimize import least_squares
 

@@ -14,20 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-
-def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (s, A (3, 3), b (3,)) minimising ``Σ |dst_i − (s A src_i + b)|²``; src, dst (N, 3), N >= 3."""
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
-        raise ValueError(f"umeyama needs two (N, 3) point sets with N >= 3, got {src.shape} and {dst.shape}")
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    cov = xd.T @ xs / len(src)
-    U, D, Vt = np.linalg.svd(cov)
-    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U) * np.linalg.det(Vt)) or 1.0])
-    A = U @ S @ Vt
-    var = (xs**2).sum() / len(src)
-    s = float(np.trace(np.diag(D) @ S) / var) if var > 0 else 1.0
-    return s, A, mu_d - s * A @ mu_s
+from hhor.eval.geometry import kabsch_umeyama
 
 
 def camera_centres(w2c: np.ndarray) -> np.ndarray:
@@ -40,7 +27,7 @@ def camera_errors(w2c: np.ndarray, w2c_gt: np.ndarray) -> tuple[np.ndarray, np.n
     if w2c.shape != w2c_gt.shape or w2c.shape[1:] != (4, 4):
         raise ValueError(f"camera arrays must both be (N, 4, 4), got {w2c.shape} and {w2c_gt.shape}")
     c, c_gt = camera_centres(w2c), camera_centres(w2c_gt)
-    s, A, b = umeyama(c, c_gt)
+    A, b, s = kabsch_umeyama(c, c_gt, scale=True)
     R_aligned = w2c[:, :3, :3] @ A.T
     rot = Rotation.from_matrix(np.einsum("nji,njk->nik", w2c_gt[:, :3, :3], R_aligned)).magnitude()
     trans = np.linalg.norm(c_gt - (c @ (s * A).T + b), axis=1)
