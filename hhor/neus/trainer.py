@@ -4,6 +4,12 @@ Variants (paper ablation): ``vanilla`` NeuS on the given cameras; ``camera`` + p
 annealing); ``deformation`` + deformation field; ``ours`` + both and semantics-guided ray sampling. The semantic
 head is trained in every variant (the mesh split needs it); only ``ours`` guides the ray sampling with it.
 
+Deviation from the paper's release: with guided sampling the release averaged every loss over the guided batch,
+so late in training (80 % object rays) the silhouette loss sees few background rays and the surface inflates.
+``neus.guided_weighting: silhouette`` (default) weights the mask and semantic terms per ray by
+``π_c / q_c`` (class share among all eligible pixels / guided fraction), which keeps their expectation that of
+uniform sampling; the colour loss still concentrates on the object. ``none`` is the release's behaviour.
+
 Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
 ``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
 (refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the input), ``metrics.json``.
