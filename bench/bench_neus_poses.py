@@ -7,8 +7,9 @@ Each training frame's GT world-to-camera ``w2c`` is perturbed by a random rigid 
 rotation of exactly ``--deg`` degrees about a random axis and a translation of exactly ``--mm`` millimetres in a
 random direction (camera frame, seeded); NeuS is trained on those cameras with GT semantic maps, and the refined
 cameras (``cameras.npz``) are compared with the GT: rotation error ``∠(R_ref R_gtᵀ)`` (degrees) and camera-centre
-error (mm), medians over all frames, without any alignment. ``vanilla`` keeps the perturbed cameras (the "before"
-row). Prints object, variant, minutes, median rotation error (°), median centre error (mm), object Chamfer (mm).
+error (mm), medians over all frames, without any alignment and after a similarity alignment to the GT cameras
+(:func:`hhor.eval.hand.camera_errors`: the common drift of all cameras, which the images cannot see, removed).
+``vanilla`` keeps the perturbed cameras (the "before" row). Prints object, variant, minutes, median rotation error (°), median centre error (mm), object Chamfer (mm).
 """
 
 import json
@@ -21,6 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from bench_neus_quality import neus_bench_parser, neus_config, object_part
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
+from hhor.eval.hand import camera_errors
 from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
 from hhor.neus.data import write_groundtruth_cameras
@@ -78,20 +80,24 @@ def main() -> None:
             metrics = train_variant(frames, cams, capture / "gt" / "semantic.npz", out, variant, cfg, threads=args.threads)
             mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, capture / "gt" / "semantic.npz")
             wall = time.perf_counter() - w0
-            rot, pos = pose_errors(np.load(out / "cameras.npz")["w2c"], gt["w2c"])
+            refined = np.load(out / "cameras.npz")["w2c"]
+            rot, pos = pose_errors(refined, gt["w2c"])
+            rot_al, pos_al, _ = camera_errors(refined, gt["w2c"])  # after a similarity alignment (the common drift removed)
             gt_mesh = trimesh.load(capture / "gt_mesh.ply", process=False)
             part = object_part(mesh)
             cd = mesh_chamfer(part, gt_mesh, 50_000) if len(part.faces) else float("nan")
             row = {"object": obj, "variant": variant, "minutes": wall / 60, "rot_deg_median": float(np.median(rot)),
-                   "centre_mm_median": 1e3 * float(np.median(pos)), "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
+                   "centre_mm_median": 1e3 * float(np.median(pos)), "rot_deg_median_aligned": float(np.median(rot_al)),
+                   "centre_mm_median_aligned": float(np.median(pos_al)), "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
                    "holdout_psnr_object": metrics["holdout_psnr_object"]}
             (out / "poses.json").write_text(json.dumps(row, indent=1))
             rows.append(row)
     print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm  overrides {' '.join(args.set) or '-'}")
-    print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'CD mm':>7s} {'% diag':>7s}")
+    print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'aligned °':>10s} {'aligned mm':>11s} "
+          f"{'CD mm':>7s} {'% diag':>7s}")
     for r in rows:
         print(f"{r['object']:14s} {r['variant']:10s} {r['minutes']:6.1f} {r['rot_deg_median']:10.2f} {r['centre_mm_median']:11.2f} "
-              f"{r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
+              f"{r['rot_deg_median_aligned']:10.2f} {r['centre_mm_median_aligned']:11.2f} {r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
 
 
 if __name__ == "__main__":
