@@ -7,28 +7,38 @@ wildcard_constraints:
     variant="|".join(NEUS_VARIANTS),
 
 
-def _needs_synthetic(obj, key, value, alternative):
-    if obj not in SYNTHETIC:
-        raise ValueError(f"object {obj!r} is a real capture ({capture_dir(obj)}) without ground truth: neus.{key}: {value} "
-                         f"needs a synthetic capture; use neus.{key}: {alternative} (config, a profile such as "
+_REAL_CAPTURE_SETTINGS = {"cameras": ("groundtruth", "tracked"), "semantics": ("groundtruth", "masks")}
+
+
+def _require_tracked_inputs(obj):
+    """A real capture has no GT: stop with one error naming every neus setting that asks for it."""
+    if obj in SYNTHETIC:
+        return
+    cfg = object_config(obj, "neus")
+    bad = [(key, gt, alt) for key, (gt, alt) in _REAL_CAPTURE_SETTINGS.items() if cfg[key] == gt]
+    if bad:
+        wrong = ", ".join(f"neus.{key}: {gt}" for key, gt, _ in bad)
+        fix = ", ".join(f"neus.{key}: {alt}" for key, _, alt in bad)
+        raise ValueError(f"object {obj!r} is a real capture ({capture_dir(obj)}) without ground truth: {wrong} "
+                         f"needs a synthetic capture; use {fix} (config, a profile such as "
                          f"config/profiles/tracked.yaml, or the sheet's overrides column)")
 
 
 def neus_cameras(wildcards):
     """Cameras of an object (cameras.npz + cameras_sphere.npz): GT (synthetic captures) or the tracking stage's."""
+    _require_tracked_inputs(wildcards.obj)
     if object_config(wildcards.obj, "neus")["cameras"] == "tracked":
         root = f"results/{wildcards.obj}/hand"
     else:
-        _needs_synthetic(wildcards.obj, "cameras", "groundtruth", "tracked")
         root = f"results/{wildcards.obj}/neus/cameras_gt"
     return {"cameras": f"{root}/cameras.npz", "cameras_sphere": f"{root}/cameras_sphere.npz"}
 
 
 def neus_semantics(wildcards):
     """Semantic maps of an object: the masks stage's output or the rendered GT labels (synthetic captures)."""
+    _require_tracked_inputs(wildcards.obj)
     if object_config(wildcards.obj, "neus")["semantics"] == "masks":
         return f"results/{wildcards.obj}/masks/labels"
-    _needs_synthetic(wildcards.obj, "semantics", "groundtruth", "masks")
     return f"{capture_dir(wildcards.obj)}/gt/semantic.npz"
 
 
