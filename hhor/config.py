@@ -128,6 +128,7 @@ class NeusConfig:
     weight_eikonal: float = 0.1
     weight_semantic: float = 0.1
     weight_deformation: float = 10.0
+    deformation_anneal: bool = True  # coarse-to-fine frequencies of the deformation field's encoding (Nerfies)
     holdout_every: int = 10
     checkpoint_every: int = 500
     render_scale: float = 0.125

@@ -379,3 +379,22 @@ def test_weighted_losses_against_direct_formulas():
     focal = -(1 - p) * torch.log(p)
     assert torch.allclose(losses.semantic_focal(logits, labels, ray_weight=w), (w * focal).sum() / w.sum(), atol=1e-6)
     assert torch.allclose(losses.semantic_focal(logits, labels), focal.mean(), atol=1e-6)
+
+
+def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
+    """With ``deformation_anneal`` the warp's frequency bands follow BARF weights of the training progress."""
+    from hhor.neus.encodings import barf_weights
+
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=100), "deformation", tmp_path)
+    trainer.iteration = 10
+    trainer._set_schedules()
+    enc = trainer.model.deformation.encoding
+    assert enc.progress == pytest.approx(0.1)
+    x = torch.rand(5, 3)
+    bands = enc(x)[:, 3:].reshape(5, enc.n_frequencies, 6)  # (P, L, sin xyz + cos xyz)
+    w = barf_weights(0.1, enc.n_frequencies)
+    assert torch.allclose(bands[:, w == 0], torch.zeros(1)) and (bands[:, 0].abs() > 0).any()
+    off = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_anneal=False), "deformation", tmp_path / "off")
+    off.iteration = 10
+    off._set_schedules()
+    assert off.model.deformation.encoding.progress is None

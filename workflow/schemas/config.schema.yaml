@@ -117,6 +117,7 @@ properties:
       weight_eikonal: {type: number, minimum: 0}
       weight_semantic: {type: number, minimum: 0}
       weight_deformation: {type: number, minimum: 0}
+      deformation_anneal: {type: boolean}
       holdout_every: {type: integer, minimum: 0}
       checkpoint_every: {type: integer, minimum: 1}
       render_scale: {type: number, exclusiveMinimum: 0, maximum: 1}
