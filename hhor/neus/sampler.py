@@ -146,6 +146,7 @@ class GuidedRaySampler:
         self.n_pixels = flat.size
         self.pixels = torch.from_numpy(np.flatnonzero(keep).astype(np.int64))
         self.by_class = [torch.from_numpy(np.flatnonzero((flat == c) & keep).astype(np.int64)) for c in range(3)]
+        self.share = np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)  # (3,) uniform fractions
         self.total_steps = max(int(total_steps), 1)
         self.start = None if start is None else np.asarray(start, float)
         self.end = None if end is None else np.asarray(end, float)
@@ -155,7 +156,7 @@ class GuidedRaySampler:
     def fractions(self, step: int | None = None) -> np.ndarray:
         """(3,) class fractions at ``step`` (default: the current one)."""
         if self.start is None:
-            return np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)
+            return self.share.copy()
         p = min((self.step if step is None else step) / self.total_steps, 1.0)
         f = (1 - p) * self.start + p * self.end
         f = f * np.array([len(c) > 0 for c in self.by_class])
@@ -165,9 +166,8 @@ class GuidedRaySampler:
         """(3,) importance weights ``π_c / q_c`` of the current step: ``π`` the classes' shares of the eligible
         pixels (uniform sampling), ``q`` :meth:`fractions`. A loss averaged with these per-ray weights has the
         expectation it has under uniform sampling (1 for every class when sampling uniformly)."""
-        share = np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)
         q = self.fractions()
-        return torch.from_numpy(np.where(q > 0, share / np.maximum(q, 1e-12), 0.0)).float()
+        return torch.from_numpy(np.where(q > 0, self.share / np.maximum(q, 1e-12), 0.0)).float()
 
     def sample(self, n: int) -> torch.Tensor:
         """(n,) flat pixel indices into the (N, H, W) label volume; advances the schedule by one step."""
