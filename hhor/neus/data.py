@@ -100,16 +100,22 @@ def holdout_mask(n: int, every: int) -> np.ndarray:
     return ids % every == every // 2 if every > 0 else np.zeros(n, bool)
 
 
+def load_cameras(path: str | Path, n_frames: int, frames_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """K (3, 3) and w2c (N, 4, 4) of a ``cameras.npz``, checked against the ``n_frames`` of ``frames_dir``."""
+    cams = np.load(path)
+    K, w2c = cams["K"], cams["w2c"]
+    if w2c.shape != (n_frames, 4, 4) or K.shape != (3, 3):
+        raise ValueError(f"{path}: K {K.shape}, w2c {w2c.shape}; expected (3, 3), ({n_frames}, 4, 4) for {frames_dir}")
+    return K, w2c
+
+
 def load_training_views(frames_dir: str | Path, cameras: str | Path, semantics: str | Path,
                         holdout_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The training frames' semantic maps with their cameras (e.g. a trained variant's refined ``cameras.npz``):
     K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out frames left out."""
     meta = json.loads((Path(frames_dir) / "frames.json").read_text())
-    cams = np.load(cameras)
-    K, w2c = cams["K"], cams["w2c"]
     n = len(meta["source_indices"])
-    if w2c.shape != (n, 4, 4):
-        raise ValueError(f"{cameras}: w2c {w2c.shape}; expected ({n}, 4, 4) for the {n} frames of {frames_dir}")
+    K, w2c = load_cameras(cameras, n, frames_dir)
     labels = load_semantics(semantics, meta, n, (int(meta["height"]), int(meta["width"])))
     train = ~holdout_mask(n, holdout_every)
     return K, w2c[train], labels[train]
@@ -122,11 +128,8 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     for name in ("cameras.npz", "cameras_sphere.npz"):
         if not (cameras_dir / name).is_file():
             raise FileNotFoundError(f"{cameras_dir / name} does not exist")
-    cams = np.load(cameras_dir / "cameras.npz")
-    K, w2c = cams["K"], cams["w2c"]
     n = len(images)
-    if w2c.shape != (n, 4, 4) or K.shape != (3, 3):
-        raise ValueError(f"{cameras_dir / 'cameras.npz'}: K {K.shape}, w2c {w2c.shape}; expected (3, 3), ({n}, 4, 4) for {frames_dir}")
+    K, w2c = load_cameras(cameras_dir / "cameras.npz", n, frames_dir)
     scale_mat = np.load(cameras_dir / "cameras_sphere.npz")["scale_mat_0"]
     labels = load_semantics(semantics, meta, n, images.shape[1:3])
     c2w = np.linalg.inv(w2c)
