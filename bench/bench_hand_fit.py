@@ -39,6 +39,7 @@ def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
 def row(name: str, m: dict) -> str:
     return (
         f"{name:<34}{m['detection_rate']:>7.0%}{m['rotation_error_deg_median']:>9.1f}{m['translation_error_mm_median']:>9.1f}"
+        f"{m['observed_fraction']:>7.0%}{m['rotation_error_deg_median_observed']:>9.1f}{m['translation_error_mm_median_observed']:>10.1f}"
         f"{m['keypoint_error_px_median']:>9.1f}{m['reprojection_error_px_median']:>9.1f}{m['fit_seconds']:>8.1f}"
     )
 
@@ -49,8 +50,10 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("results/bench_hand"))
     parser.add_argument("--per-frame", nargs="*", default=["cat"], help="objects (own set) also fitted per frame")
     args = parser.parse_args()
-    header = f"{'capture':<34}{'detect':>7}{'rot °':>9}{'trans mm':>9}{'kp px':>9}{'reproj':>9}{'fit s':>8}"
-    print("rot/trans: median camera error after similarity alignment; kp: fit vs GT keypoints; reproj: fit vs detections")
+    header = (f"{'capture':<34}{'detect':>7}{'rot °':>9}{'trans mm':>9}{'kept':>7}{'rot obs':>9}{'trans obs':>10}"
+              f"{'kp px':>9}{'reproj':>9}{'fit s':>8}")
+    print("rot/trans: median camera error after similarity alignment, over all frames and over the kept (observed) "
+          "frames, the ones NeuS trains on; kp: fit vs GT keypoints; reproj: fit vs detections")
     print(header)
     results = {}
     for hand_set in ("own", "webxr"):

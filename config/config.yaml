@@ -104,6 +104,7 @@ neus:
   weight_deformation: 10.0
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
   holdout_every: 10     # frames i % 10 == 5 are never trained on
+  train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)
   checkpoint_every: 500
   render_scale: 0.125   # held-out render resolution (fraction of the frame size)
   mesh_resolution: 192

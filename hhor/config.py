@@ -130,6 +130,7 @@ class NeusConfig:
     weight_deformation: float = 10.0
     deformation_anneal: bool = True  # coarse-to-fine frequencies of the deformation field's encoding (Nerfies)
     holdout_every: int = 10
+    train_interpolated: bool = False  # tracked cameras: keep the frames whose camera was interpolated (see hhor.neus.data)
     checkpoint_every: int = 500
     render_scale: float = 0.125
     mesh_resolution: int = 192

@@ -34,6 +34,9 @@ HAND_METRICS = {
     "reprojection_error_px": "reprojection_error_px_median",
     "rotation_error_deg": "rotation_error_deg_median",
     "translation_error_mm": "translation_error_mm_median",
+    "observed_fraction": "observed_fraction",  # frames kept by the fit; the next two are over these alone
+    "rotation_error_deg_observed": "rotation_error_deg_median_observed",
+    "translation_error_mm_observed": "translation_error_mm_median_observed",
     "fit_seconds": "fit_seconds",
 }
 

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from hhor.camera import default_intrinsics, project
 from hhor.config import FitConfig, KeypointsConfig, load_config, stage_config
 from hhor.eval.geometry import kabsch_umeyama
-from hhor.eval.hand import camera_errors
+from hhor.eval.hand import camera_errors, hand_metrics
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, run_lbfgs
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
@@ -203,6 +203,19 @@ def test_camera_error_after_similarity(truth):
     bent[3, :3, 3] = -bent[3, :3, :3] @ centre
     rot, trans, _ = camera_errors(bent, w2c)
     assert abs(rot[3] - 2.0) < 1e-6 and np.delete(rot, 3).max() < 1e-6 and trans.max() < 1e-6
+
+
+def test_observed_frame_errors_ignore_interpolated_cameras(truth):
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    guessed = w2c.copy()
+    observed = np.ones(N, bool)
+    observed[[2, 7]] = False
+    guessed[~observed, :3, :3] = Rotation.from_rotvec([0.0, 0.5, 0.0]).as_matrix() @ truth["R"][~observed]  # 29° off
+    m = hand_metrics(truth["uv"], guessed, truth["uv"], w2c, np.ones((N, 21), bool), observed)
+    assert m["rotation_error_deg_median_observed"] < 1e-6 and m["translation_error_mm_median_observed"] < 1e-6
+    assert m["rotation_error_deg_mean"] > 4.0 and m["observed_fraction"] == pytest.approx(10 / 12)
+    assert hand_metrics(truth["uv"], w2c, truth["uv"], w2c, np.ones((N, 21), bool))["observed_fraction"] == 1.0
 
 
 def test_similarity_fit_against_independent_least_squares():

@@ -1,5 +1,6 @@
 """NeuS stage: renderer formulas, samplers, fields, annealing, training/resume, mesh extraction, Chamfer."""
 
+import json
 import math
 from dataclasses import replace
 
@@ -10,7 +11,7 @@ import trimesh
 
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance
-from hhor.neus.data import pixel_rays, sphere_footprint, toy_scene
+from hhor.neus.data import load_scene, load_training_views, pixel_rays, sphere_footprint, toy_scene, write_cameras
 from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
@@ -398,3 +399,48 @@ def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
     off.iteration = 10
     off._set_schedules()
     assert off.model.deformation.encoding.progress is None
+
+
+def _write_views(root, n=20, observed=None):
+    """A frames directory, PNG semantic maps and cameras (optionally flagged ``observed``) of n tiny frames."""
+    from hhor.video import write_image
+
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    for i in range(n):
+        write_image(root / "images" / f"{i:06d}.png", np.full((8, 10, 3), i, np.uint8))
+        write_image(root / "labels" / f"{i:06d}.png", np.full((8, 10, 3), i % 3, np.uint8))
+    write_image(root / "bg.png", np.zeros((8, 10, 3), np.uint8))
+    (root / "frames.json").write_text(json.dumps({"source_indices": list(range(n)), "width": 10, "height": 8}))
+    w2c = np.tile(np.eye(4), (n, 1, 1))
+    w2c[:, 2, 3] = 0.5 + 0.01 * np.arange(n)
+    write_cameras(root / "cams", np.diag([10.0, 10.0, 1.0]), w2c, np.random.default_rng(0).normal(size=(10, 3)), 1.1)
+    if observed is not None:
+        cams = dict(np.load(root / "cams" / "cameras.npz"))
+        np.savez(root / "cams" / "cameras.npz", **cams, observed=observed)
+    return w2c
+
+
+def test_frames_with_interpolated_cameras_are_left_out(tmp_path):
+    observed = np.ones(20, bool)
+    observed[[2, 5, 15, 16]] = False  # 5 and 15 would be held out (i % 10 == 5)
+    w2c = _write_views(tmp_path, observed=observed)
+    scene = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels", holdout_every=10)
+    assert scene.holdout_ids.tolist() == [] and 2 not in scene.train_ids and 16 not in scene.train_ids
+    assert len(scene.train_ids) == 16 and scene.observed.tolist() == observed.tolist()
+    everything = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels", holdout_every=10, use_interpolated=True)
+    assert everything.holdout_ids.tolist() == [5, 15] and len(everything.train_ids) == 18
+    K, views, labels = load_training_views(tmp_path, tmp_path / "cams" / "cameras.npz", tmp_path / "labels", 10)
+    kept = [i for i in range(20) if observed[i] and i % 10 != 5]
+    np.testing.assert_allclose(views, w2c[kept])
+    assert labels[:, 0, 0].tolist() == [i % 3 for i in kept]
+
+
+def test_cameras_without_observed_flags_use_every_frame(tmp_path):
+    _write_views(tmp_path)
+    scene = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels", holdout_every=10)
+    assert scene.holdout_ids.tolist() == [5, 15] and len(scene.train_ids) == 18
+    cams = dict(np.load(tmp_path / "cams" / "cameras.npz"))
+    np.savez(tmp_path / "cams" / "cameras.npz", **cams, observed=np.zeros(20, bool))
+    with pytest.raises(ValueError, match="no frame has an observed camera"):
+        load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")

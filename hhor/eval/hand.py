@@ -7,6 +7,9 @@
   centres ``C_t = −R_tᵀ T_t`` are first aligned to the true ones by the least-squares similarity
   ``C_gt ≈ s·A·C + b`` (Umeyama 1991, no reflection). Then rotation error ``∠(R_gt,t ᵀ · R_t Aᵀ)`` (°) and
   translation error ``|C_gt,t − (s·A·C_t + b)|`` (mm).
+- The camera errors are given twice: over every frame (the cameras the tracking stage writes, interpolated ones
+  included) and, with the alignment fitted again, over the observed frames only (``*_observed``: a hand was
+  detected and the frame kept; the frames NeuS trains on, see :mod:`hhor.neus.data`).
 """
 
 from __future__ import annotations
@@ -41,10 +44,16 @@ def keypoint_errors(uv: np.ndarray, uv_gt: np.ndarray) -> np.ndarray:
     return np.linalg.norm(uv - uv_gt, axis=-1)
 
 
-def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.ndarray, gt_w2c: np.ndarray, gt_visible: np.ndarray) -> dict:
-    """Summary of the scores above (medians and means over frames and keypoints), JSON-ready."""
+def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.ndarray, gt_w2c: np.ndarray,
+                 gt_visible: np.ndarray, observed: np.ndarray | None = None) -> dict:
+    """Summary of the scores above (medians and means over frames and keypoints), JSON-ready; ``observed`` (N,)
+    bool marks the tracked frames (None: all)."""
     kp = keypoint_errors(keypoints_2d, gt_keypoints_2d)
     rot, trans, scale = camera_errors(w2c, gt_w2c)
+    observed = np.ones(len(w2c), bool) if observed is None else np.asarray(observed, bool)
+    rot_obs = trans_obs = np.array([np.nan])  # a similarity alignment needs 3 cameras
+    if observed.sum() >= 3:
+        rot_obs, trans_obs, _ = camera_errors(w2c[observed], gt_w2c[observed])
     return {
         "keypoint_error_px_median": float(np.median(kp)),
         "keypoint_error_px_mean": float(kp.mean()),
@@ -54,4 +63,8 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
         "translation_error_mm_median": float(np.median(trans)),
         "translation_error_mm_mean": float(trans.mean()),
         "alignment_scale": scale,
+        "observed_fraction": float(observed.mean()),
+        "rotation_error_deg_median_observed": float(np.median(rot_obs)),
+        "translation_error_mm_median_observed": float(np.median(trans_obs)),
+        "keypoint_error_px_median_observed": float(np.median(kp[observed])) if observed.any() else None,
     }

@@ -2,7 +2,8 @@
 
 - ``fit.npz``: every field of HandFit (K, pose, betas, R, T, joints, keypoints, keypoints_2d, vertices, faces,
   observed, reprojection_error) plus ``seconds``.
-- ``cameras.npz``: ``K`` (3, 3), ``w2c`` (N, 4, 4) canonical -> camera (OpenCV).
+- ``cameras.npz``: ``K`` (3, 3), ``w2c`` (N, 4, 4) canonical -> camera (OpenCV), ``observed`` (N,) bool (False:
+  the camera was interpolated, no hand was detected or the frame was rejected).
 - ``cameras_sphere.npz`` (NeuS layout): ``world_mat_i = [[K, 0], [0, 1]] @ w2c_i`` (4, 4) and
   ``scale_mat_i`` (4, 4) mapping the unit sphere onto the bounding sphere of the scene: centre = centre of the
   fitted hand's axis-aligned bounding box, radius = ``margin`` × the largest Euclidean distance of a hand
@@ -82,7 +83,7 @@ def write_fit(out_dir: str | Path, fit: HandFit, frames: np.ndarray, sphere_marg
     out_dir.mkdir(parents=True, exist_ok=True)
     fields = {k: v for k, v in vars(fit).items() if isinstance(v, np.ndarray)}
     np.savez_compressed(out_dir / "fit.npz", **fields, seconds=fit.seconds)
-    np.savez_compressed(out_dir / "cameras.npz", K=fit.K, w2c=fit.w2c)
+    np.savez_compressed(out_dir / "cameras.npz", K=fit.K, w2c=fit.w2c, observed=fit.observed)
     centre, radius = bounding_sphere(fit.vertices, sphere_margin)
     np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(fit.K, fit.w2c, centre, radius))
     write_image(out_dir / "fit.jpg", fit_picture(frames, fit))

@@ -417,6 +417,6 @@ def fit_hand(
     if has_ground_truth(capture_dir):
         gt = at_frames(load_ground_truth(capture_dir), meta["source_indices"], str(capture_dir))
         scale = float(meta.get("scale", 1.0))
-        metrics.update(hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"]))
+        metrics.update(hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed))
     (Path(out_dir) / "metrics.json").write_text(json.dumps(metrics, indent=1))
     return metrics

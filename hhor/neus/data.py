@@ -4,6 +4,8 @@ Inputs (per object):
 
 * ``frames_dir`` — :func:`hhor.frames.extract_frames` output (``images/``, ``frames.json``);
 * ``cameras.npz`` — ``K`` (3, 3), ``w2c`` (N, 4, 4) per extracted frame, world = hand-canonical frame, metres;
+  optional ``observed`` (N,) bool (tracked cameras: False where the camera was interpolated between detections;
+  absent: all True). Frames that are not observed are neither trained on nor held out, unless asked for;
 * ``cameras_sphere.npz`` — NeuS layout: ``world_mat_i = K₄·w2c_i`` and ``scale_mat_i`` (the bounding sphere:
   ``x_world = scale_mat · x_normalised``, the unit sphere enclosing hand and object);
 * semantics — either a capture's GT ``gt/semantic.npz`` (labels (T, H, W) of the 30 fps video, indexed with
@@ -35,7 +37,8 @@ class Scene:
     Attributes:
         images: (N, H, W, 3) uint8. labels: (N, H, W) uint8, 0 bg / 1 hand / 2 object.
         K: (3, 3) float32. c2w: (N, 4, 4) float32, normalised frame. scale_mat: (4, 4) float64, normalised -> world.
-        train_ids, holdout_ids: frame indices; every ``holdout_every``-th frame is held out.
+        train_ids, holdout_ids: frame indices; every ``holdout_every``-th frame is held out; frames with an
+        interpolated camera are in neither (unless the scene was loaded with ``use_interpolated``).
     """
 
     images: torch.Tensor
@@ -49,6 +52,11 @@ class Scene:
     @property
     def hw(self) -> tuple[int, int]:
         return int(self.images.shape[1]), int(self.images.shape[2])
+
+    @property
+    def observed(self) -> np.ndarray:
+        """(N,) bool: the frames taking part (trained on or held out)."""
+        return np.isin(np.arange(len(self.images)), np.concatenate([self.train_ids, self.holdout_ids]))
 
 
 def write_cameras(out_dir: str | Path, K: np.ndarray, w2c: np.ndarray, points: np.ndarray, margin: float) -> None:
@@ -100,44 +108,52 @@ def holdout_mask(n: int, every: int) -> np.ndarray:
     return ids % every == every // 2 if every > 0 else np.zeros(n, bool)
 
 
-def load_cameras(path: str | Path, n_frames: int, frames_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """K (3, 3) and w2c (N, 4, 4) of a ``cameras.npz``, checked against the ``n_frames`` of ``frames_dir``."""
+def load_cameras(path: str | Path, n_frames: int, frames_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """K (3, 3), w2c (N, 4, 4) and observed (N,) bool of a ``cameras.npz``, checked against the ``n_frames`` of
+    ``frames_dir``."""
     cams = np.load(path)
     K, w2c = cams["K"], cams["w2c"]
-    if w2c.shape != (n_frames, 4, 4) or K.shape != (3, 3):
-        raise ValueError(f"{path}: K {K.shape}, w2c {w2c.shape}; expected (3, 3), ({n_frames}, 4, 4) for {frames_dir}")
-    return K, w2c
+    observed = cams["observed"].astype(bool) if "observed" in cams else np.ones(len(w2c), bool)
+    if w2c.shape != (n_frames, 4, 4) or K.shape != (3, 3) or observed.shape != (n_frames,):
+        raise ValueError(f"{path}: K {K.shape}, w2c {w2c.shape}, observed {observed.shape}; "
+                         f"expected (3, 3), ({n_frames}, 4, 4), ({n_frames},) for {frames_dir}")
+    if not observed.any():
+        raise ValueError(f"{path}: no frame has an observed camera")
+    return K, w2c, observed
 
 
 def load_training_views(frames_dir: str | Path, cameras: str | Path, semantics: str | Path,
                         holdout_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The training frames' semantic maps with their cameras (e.g. a trained variant's refined ``cameras.npz``):
-    K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out frames left out."""
+    K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out and not observed frames left out."""
     meta = json.loads((Path(frames_dir) / "frames.json").read_text())
     n = len(meta["source_indices"])
-    K, w2c = load_cameras(cameras, n, frames_dir)
+    K, w2c, observed = load_cameras(cameras, n, frames_dir)
     labels = load_semantics(semantics, meta, n, (int(meta["height"]), int(meta["width"])))
-    train = ~holdout_mask(n, holdout_every)
+    train = ~holdout_mask(n, holdout_every) & observed
     return K, w2c[train], labels[train]
 
 
-def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str | Path, holdout_every: int = 10) -> Scene:
-    """Read frames, ``cameras.npz`` + ``cameras_sphere.npz`` from ``cameras_dir`` and semantic maps (see module doc)."""
+def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str | Path, holdout_every: int = 10,
+               use_interpolated: bool = False) -> Scene:
+    """Read frames, ``cameras.npz`` + ``cameras_sphere.npz`` from ``cameras_dir`` and semantic maps (see module
+    doc); ``use_interpolated`` keeps the frames whose camera is not observed."""
     images, _, meta = load_frames(frames_dir)
     cameras_dir = Path(cameras_dir)
     for name in ("cameras.npz", "cameras_sphere.npz"):
         if not (cameras_dir / name).is_file():
             raise FileNotFoundError(f"{cameras_dir / name} does not exist")
     n = len(images)
-    K, w2c = load_cameras(cameras_dir / "cameras.npz", n, frames_dir)
+    K, w2c, observed = load_cameras(cameras_dir / "cameras.npz", n, frames_dir)
     scale_mat = np.load(cameras_dir / "cameras_sphere.npz")["scale_mat_0"]
     labels = load_semantics(semantics, meta, n, images.shape[1:3])
     c2w = np.linalg.inv(w2c)
     c2w[:, :3, 3] = (c2w[:, :3, 3] - scale_mat[:3, 3]) / scale_mat[0, 0]
     ids = np.arange(n)
     holdout = holdout_mask(n, holdout_every)
+    use = observed | use_interpolated
     return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
-                 torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout], ids[holdout])
+                 torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout & use], ids[holdout & use])
 
 
 def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -273,7 +273,8 @@ class Trainer:
         """``cameras.npz``, ``holdout.jpg`` and ``metrics.json``: held-out PSNR over the object+hand pixels
         (``holdout_psnr_fg``, labels > 0) and over the object pixels (``holdout_psnr_object``, label 2), each the
         mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none)."""
-        np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c())
+        np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c(),
+                 observed=self.scene.observed)
         tiles, names, psnrs, psnrs_obj = [], [], [], []
         for fid in self.scene.holdout_ids:
             r = self.render_image(int(fid), self.cfg.render_scale)
@@ -293,7 +294,7 @@ class Trainer:
             write_image(self.out_dir / "holdout.jpg", image_grid(tiles, names, columns=3))
         metrics = {"variant": self.variant_name, "backend": self.cfg.backend, "holdout_psnr_fg": float(np.mean(psnrs)) if psnrs else None,
                    "holdout_psnr_object": float(np.mean(psnrs_obj)) if psnrs_obj else None,
-                   "holdout_ids": self.scene.holdout_ids.tolist(), **train_stats}
+                   "holdout_ids": self.scene.holdout_ids.tolist(), "train_frames": len(self.scene.train_ids), **train_stats}
         (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
         return metrics
 
@@ -312,6 +313,6 @@ def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
 def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> dict:
     """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``; returns metrics."""
     torch.set_num_threads(threads)
-    scene = load_scene(frames_dir, cameras_dir, semantics, cfg.holdout_every)
+    scene = load_scene(frames_dir, cameras_dir, semantics, cfg.holdout_every, cfg.train_interpolated)
     trainer = Trainer(scene, cfg, variant, out_dir)
     return trainer.write_outputs(trainer.train())

@@ -119,6 +119,7 @@ properties:
       weight_deformation: {type: number, minimum: 0}
       deformation_anneal: {type: boolean}
       holdout_every: {type: integer, minimum: 0}
+      train_interpolated: {type: boolean}
       checkpoint_every: {type: integer, minimum: 1}
       render_scale: {type: number, exclusiveMinimum: 0, maximum: 1}
       mesh_resolution: {type: integer, minimum: 16}
