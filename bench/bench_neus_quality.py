@@ -2,14 +2,19 @@
 
     python bench/bench_neus_quality.py [--objects orange bottle] [--variants ours] [--profile default]
         [--root data/realism/own] [--work results/bench_neus_quality] [--set key=value ...]
+        [--tracked results/bench_hand/own]
 
 For each object of ``--root`` (a synthetic capture with ``gt/`` and ``gt_mesh.ply``): extract frames, write the
 GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/config.yaml + the profile, then
 ``--set`` overrides), extract the mesh, keep the faces whose three vertices are labelled object (2), and compare with
 ``gt_mesh.ply`` (the object at its grasp pose, hand-canonical frame, metres) by :func:`hhor.eval.geometry.mesh_chamfer`
-— symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling.
+— symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling — and by the
+``evaluate`` rule's metric (:func:`hhor.eval.evaluate.score_meshes`: GT-bbox normalisation, multi-start rigid ICP).
+``--tracked DIR`` trains on the tracked cameras ``DIR/<obj>/hand/cameras.npz`` and the frames ``DIR/<obj>/frames``
+of ``bench/bench_hand_fit.py`` instead of the GT cameras (GT semantic maps still): their world frame is the fitted
+hand's, so only the ICP column is meaningful.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
-held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
+the same after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
 """
 
@@ -22,7 +27,8 @@ import numpy as np
 import trimesh
 import yaml
 
-from hhor.config import NeusConfig, section
+from hhor.config import EvalConfig, NeusConfig, section
+from hhor.eval.evaluate import score_meshes
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.frames import extract_frames
 from hhor.neus.data import write_groundtruth_cameras
@@ -62,12 +68,16 @@ def object_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return submesh(mesh, (np.asarray(mesh.vertex_attributes["label"])[mesh.faces] == OBJECT).all(1))
 
 
-def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) -> dict:
-    frames, cameras = work / "frames", work / "cameras_gt"
-    if not (frames / "frames.json").is_file():
-        extract_frames(capture, frames)
-    if not (cameras / "cameras_sphere.npz").is_file():
-        write_groundtruth_cameras(capture, frames, cameras)
+def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None) -> dict:
+    if tracked is None:
+        frames, cameras = work / "frames", work / "cameras_gt"
+        if not (frames / "frames.json").is_file():
+            extract_frames(capture, frames)
+        if not (cameras / "cameras_sphere.npz").is_file():
+            write_groundtruth_cameras(capture, frames, cameras)
+    else:
+        frames, cameras = tracked / capture.name / "frames", tracked / capture.name / "hand"
+        work = work.with_name(f"{work.name}_tracked")
     out = work / variant
     w0, c0 = time.perf_counter(), time.process_time()
     metrics = train_variant(frames, cameras, capture / "gt" / "semantic.npz", out, variant, cfg, threads=threads)
@@ -76,25 +86,29 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int) 
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
     part = object_part(mesh)
     cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
+    icp_pct = score_meshes(part, gt, EvalConfig(), canonical=False)[0]["cd_pct"] if len(part.faces) else float("nan")
     row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
-           "pct_diag": 100 * cd / bbox_diagonal(gt), "holdout_psnr": metrics["holdout_psnr_fg"],
+           "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct, "train_frames": metrics["train_frames"],
+           "holdout_psnr": metrics["holdout_psnr_fg"],
            "holdout_psnr_object": metrics["holdout_psnr_object"], "iterations": metrics["iterations"]}
     (out / "quality.json").write_text(json.dumps(row, indent=1))
     return row
 
 
 def main() -> None:
-    args = neus_bench_parser(__doc__, ["ours"], "results/bench_neus_quality").parse_args()
+    parser = neus_bench_parser(__doc__, ["ours"], "results/bench_neus_quality")
+    parser.add_argument("--tracked", type=Path, default=None, help="bench_hand_fit work dir whose tracked cameras to train on")
+    args = parser.parse_args()
     cfg = neus_config(args.profile, args.set)
-    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads)
+    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked)
             for obj in args.objects for variant in args.variants]
-    print(f"profile {args.profile}  overrides {' '.join(args.set) or '-'}")
-    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'PSNR':>6s} {'PSNR ob':>7s}")
+    print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  overrides {' '.join(args.set) or '-'}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'PSNR':>6s} {'PSNR ob':>7s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
         psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
-              f"{r['pct_diag']:7.2f} {psnr:6.2f} {psnr_obj:7.2f}")
+              f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {psnr:6.2f} {psnr_obj:7.2f}")
 
 
 if __name__ == "__main__":
