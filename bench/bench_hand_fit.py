@@ -1,11 +1,14 @@
 """Hand tracking benchmark on rendered synthetic captures: detection rate, camera and keypoint errors, fit time.
 
     python bench/bench_hand_fit.py [--root data/realism] [--work results/bench_hand] [--per-frame cat david]
+        [--gt-noise 0 2 4 8]
 
 For every capture ``<root>/<set>/<obj>`` (sets ``own``: the project's hand model, ``webxr``: the shared rigged
 hand) with ``gt/info.json``, frames are extracted (6 fps) and MediaPipe keypoints detected into
 ``<work>/<set>/<obj>/`` (reused when present), then the hand is fitted (rule fit_hand's function) and scored
-against the ground truth. ``--per-frame`` objects are fitted again with ``share_hand_params: false``.
+against the ground truth. ``--per-frame`` objects are fitted again with ``share_hand_params: false``. ``--gt-noise`` px levels: the
+error budget of the fit alone — the ``own`` captures fitted again from the true keypoint projections plus that
+much Gaussian noise (the ``groundtruth`` detector), on the frames where MediaPipe found the hand.
 """
 
 from __future__ import annotations
@@ -18,8 +21,12 @@ import numpy as np
 
 from hhor.config import FitConfig, KeypointsConfig
 from hhor.frames import extract_frames
-from hhor.hand.fit import fit_hand
-from hhor.hand.keypoints import detect_keypoints
+from hhor.capture.groundtruth import at_frames, load_ground_truth
+from hhor.eval.hand import hand_metrics
+from hhor.frames import load_frames
+from hhor.hand.fit import fit_hand, fit_sequence
+from hhor.hand.keypoints import Keypoints, detect_keypoints, groundtruth_keypoints
+from hhor.hand.model import load_hand_model
 
 
 def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
@@ -36,6 +43,24 @@ def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
     return {**metrics, "detect_seconds": detect_s}
 
 
+def run_groundtruth(capture: Path, work: Path, noise_px: float) -> dict:
+    """Fit the true keypoints + ``noise_px`` Gaussian noise on the frames MediaPipe detected (``work``'s keypoints)."""
+    _, _, meta = load_frames(work / "frames")
+    gt = at_frames(load_ground_truth(capture), meta["source_indices"], str(capture))
+    detected = Keypoints.load(work / "hand" / "keypoints.npz")
+    kp = groundtruth_keypoints(gt["keypoints_2d"], detected.width, detected.height, detected.side, noise_px, seed=1)
+    kp = Keypoints(np.where(detected.detected[:, None, None], kp.keypoints, np.nan), kp.confidence * detected.detected[:, None],
+                   detected.detected, "groundtruth", kp.side, kp.width, kp.height)
+    fit = fit_sequence(kp, load_hand_model(None, kp.side), gt["K"], FitConfig())
+    m = hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"], gt["w2c"], gt["keypoints_visible"], fit.observed)
+    return {**m, "detection_rate": detected.detection_rate, "fit_seconds": fit.seconds,
+            "reprojection_error_px_median": float(np.nanmedian(fit.reprojection_error))}
+
+
+def median_row(ms: list[dict]) -> dict:
+    return {k: float(np.median([m[k] for m in ms])) for k in ms[0] if isinstance(ms[0][k], float)}
+
+
 def row(name: str, m: dict) -> str:
     return (
         f"{name:<34}{m['detection_rate']:>7.0%}{m['rotation_error_deg_median']:>9.1f}{m['translation_error_mm_median']:>9.1f}"
@@ -49,6 +74,7 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=Path("data/realism"))
     parser.add_argument("--work", type=Path, default=Path("results/bench_hand"))
     parser.add_argument("--per-frame", nargs="*", default=["cat"], help="objects (own set) also fitted per frame")
+    parser.add_argument("--gt-noise", nargs="*", type=float, default=[0.0, 4.0, 8.0], help="px noise levels of the error-budget fits")
     args = parser.parse_args()
     header = (f"{'capture':<34}{'detect':>7}{'rot °':>9}{'trans mm':>9}{'kept':>7}{'rot obs':>9}{'trans obs':>10}"
               f"{'kp px':>9}{'reproj':>9}{'fit s':>8}")
@@ -64,8 +90,7 @@ def main() -> None:
             print(row(f"{hand_set}/{capture.name}", m), flush=True)
         ms = [m for (s, _), m in results.items() if s == hand_set]
         if ms:
-            med = {k: float(np.median([m[k] for m in ms])) for k in ms[0] if isinstance(ms[0][k], float)}
-            print(row(f"{hand_set}: median over {len(ms)}", med), flush=True)
+            print(row(f"{hand_set}: median over {len(ms)}", median_row(ms)), flush=True)
     print("\nshared vs per-frame hand parameters")
     print(header)
     for obj in args.per_frame:
@@ -75,6 +100,15 @@ def main() -> None:
         print(row(f"own/{obj} shared", results[("own", obj)]))
         m = run(capture, args.work / "own" / obj, FitConfig(share_hand_params=False), tag="hand_per_frame")
         print(row(f"own/{obj} per-frame", m), flush=True)
+
+
+    print("\nerror budget: own captures fitted from the true keypoints + Gaussian noise (MediaPipe's detected frames)")
+    print(header)
+    own = [c for (s, c) in results if s == "own"]
+    for noise in args.gt_noise:
+        ms = [run_groundtruth(args.root / "own" / c, args.work / "own" / c, noise) for c in own]
+        if ms:
+            print(row(f"true keypoints + {noise:g} px: median", median_row(ms)), flush=True)
 
 
 if __name__ == "__main__":
