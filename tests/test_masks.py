@@ -9,6 +9,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from hhor.camera import default_intrinsics, pixel_rays, project
+from hhor.capture.groundtruth import load_semantic_at_frames
 from hhor.capture.synthesize import synthesize_capture
 from hhor.config import MasksConfig, SynthesizeConfig, load_config, stage_config
 from hhor.eval.masks import iou, mask_ious
@@ -176,10 +177,26 @@ def test_make_masks_end_to_end_on_a_tiny_capture(tiny):
     assert perturbed["hand"] > metrics["hand"] - 0.1 and perturbed["object"] > metrics["object"] - 0.15, perturbed
 
 
+def test_frames_without_a_tracked_hand_are_split_by_colour(tiny):
+    """Unobserved frames have no hand prior: the skin-colour model alone finds the hand (it used to be all object)."""
+    meta = json.loads((tiny / "frames" / "frames.json").read_text())
+    fit = ground_truth_hand(tiny / "capture", meta["source_indices"])
+    observed = np.arange(len(fit["R"])) % 2 == 1
+    make_masks(tiny / "frames", tiny / "masks_unobs", fit_path=_fit_file(tiny / "fit_unobs.npz", {**fit, "observed": observed}),
+               capture_dir=tiny / "capture")
+    metrics = json.loads((tiny / "masks_unobs" / "metrics.json").read_text())
+    assert metrics["observed"]["frames"] == observed.sum()
+    labels = load_labels(tiny / "masks_unobs")
+    gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
+    assert iou(labels[~observed] == 1, gt[~observed] == 1) > 0.2
+
+
 def test_groundtruth_source_copies_the_rendered_labels(tiny):
     cfg = dataclasses.replace(MasksConfig(), source="groundtruth")
     make_masks(tiny / "frames", tiny / "masks_gt", cfg, capture_dir=tiny / "capture")
     metrics = json.loads((tiny / "masks_gt" / "metrics.json").read_text())
-    assert all(v == 1.0 for v in metrics.values())
+    observed = metrics.pop("observed")
+    assert all(v == 1.0 for v in metrics.values()) and observed.pop("frames") == len(load_labels(tiny / "masks_gt"))
+    assert all(v == 1.0 for v in observed.values())
     with pytest.raises(ValueError, match="needs the hand fit"):
         make_masks(tiny / "frames", tiny / "masks_x", capture_dir=tiny / "capture")

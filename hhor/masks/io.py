@@ -5,7 +5,8 @@ Output directory (written under a temporary name, renamed when complete)::
     labels/000000.png ...  uint8 semantic map per frame: 0 background, 1 hand, 2 object (forearm = background)
     overlay.jpg            some frames with the labels blended in
     masks.json             source ("estimated" | "groundtruth"), frame count, seconds per frame
-    metrics.json           synthetic captures only: IoUs against the GT (definitions in hhor.eval.masks)
+    metrics.json           synthetic captures only: IoUs against the GT (definitions in hhor.eval.masks) over all
+                           frames, and under "observed" over the frames with a tracked hand (the ones NeuS uses)
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
             fit["observed"], frames_name=str(frames_dir / "images"), bg_name=str(frames_dir / "bg.png"),
         )  # fmt: skip
         labels, foreground = maps.labels, maps.foreground
+    observed = np.ones(len(frames), bool) if cfg.source == "groundtruth" else np.asarray(fit["observed"], bool)
     seconds = (time.perf_counter() - start) / len(frames)
 
     tmp = out_dir.with_name(out_dir.name + ".partial")
@@ -104,7 +106,10 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
     info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object"}}
     (tmp / "masks.json").write_text(json.dumps(info, indent=1))
     if gt_labels is not None:
-        (tmp / "metrics.json").write_text(json.dumps(mask_ious(labels, foreground, gt_labels), indent=1))
+        scores = mask_ious(labels, foreground, gt_labels)
+        if observed.any():  # the frames NeuS trains on (hhor.neus.data): those with a tracked hand
+            scores["observed"] = {"frames": int(observed.sum()), **mask_ious(labels[observed], foreground[observed], gt_labels[observed])}
+        (tmp / "metrics.json").write_text(json.dumps(scores, indent=1))
     shutil.rmtree(out_dir, ignore_errors=True)
     tmp.rename(out_dir)
     return info

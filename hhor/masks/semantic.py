@@ -102,8 +102,8 @@ def make_semantic_maps(
         K: (3, 3) intrinsics; R (N, 3, 3), T (N, 3): hand-canonical -> camera per frame.
         hand_vertices: (V, 3) fitted hand mesh in the canonical frame; hand_faces (F, 3).
         wrist_ids: (k,) wrist-edge vertex indices (:func:`hhor.masks.wrist.wrist_edge_vertices`).
-        observed: (N,) bool, frames whose hand pose is known (None: all); the others get no hand prior, no
-            forearm cut, and their foreground is labelled object.
+        observed: (N,) bool, frames whose hand pose is known (None: all); the others get no hand prior and no
+            forearm cut: their foreground is split by the skin-colour model alone.
         frames_name, bg_name: how error messages name the inputs.
     """  # fmt: skip
     n, h, w = frames.shape[:3]
@@ -142,14 +142,13 @@ def make_semantic_maps(
 
     labels = np.zeros((n, h, w), np.uint8)
     for i in range(n):
-        if not observed[i]:
-            labels[i][body[i]] = OBJECT
-            continue
-        score = np.clip(_signed_distance(prior[i]) / cfg.prior_sigma_px, -_PRIOR_CLIP, _PRIOR_CLIP)
-        score[palm[i]] = np.minimum(score[palm[i]], cfg.palm_prior)
-        score += cfg.colour_weight * cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
+        score = cfg.colour_weight * cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
+        if observed[i]:
+            prior_score = np.clip(_signed_distance(prior[i]) / cfg.prior_sigma_px, -_PRIOR_CLIP, _PRIOR_CLIP)
+            prior_score[palm[i]] = np.minimum(prior_score[palm[i]], cfg.palm_prior)
+            score += prior_score
         hand = body[i] & (score > 0)
-        if cfg.grabcut_iterations:
+        if cfg.grabcut_iterations and observed[i]:
             hand = _grabcut(frames[i], body[i], score, cfg.grabcut_iterations)
         hand = cv2.medianBlur(hand.astype(np.uint8), 5) > 0
         labels[i][body[i]] = OBJECT
