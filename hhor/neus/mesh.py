@@ -131,12 +131,13 @@ def extract_mesh(renderer, scale_mat: np.ndarray, resolution: int, out_path: str
     return mesh
 
 
-def mesh_from_checkpoint(checkpoint: str | Path, out_path: str | Path, cfg, frames_dir=None, semantics=None) -> trimesh.Trimesh:
+def mesh_from_checkpoint(checkpoint: str | Path, out_path: str | Path, cfg, frames_dir=None, semantics=None,
+                         cameras: str | Path | None = None) -> trimesh.Trimesh:
     """Mesh (PLY, metres, hand-canonical frame) of a ``train_neus`` checkpoint at ``cfg.mesh_resolution``.
 
     With ``cfg.mesh_labels == "views"`` vertices are labelled by the training frames' semantic maps (``frames_dir``
-    and ``semantics`` as given to training, seen through the variant's refined ``cameras.npz`` beside the
-    checkpoint); ``"head"`` uses the semantic head alone.
+    and ``semantics`` as given to training, seen through the variant's refined ``cameras``: the ``cameras.npz``
+    that ``train_neus`` writes beside the checkpoint unless given); ``"head"`` uses the semantic head alone.
     """
     from hhor.neus.data import load_training_views
     from hhor.neus.trainer import build_trainer
@@ -145,6 +146,7 @@ def mesh_from_checkpoint(checkpoint: str | Path, out_path: str | Path, cfg, fram
     if cfg.mesh_labels == "views":
         if frames_dir is None or semantics is None:
             raise ValueError("neus.mesh_labels 'views' needs the frames and semantic maps the variant was trained on")
-        views = load_training_views(frames_dir, Path(checkpoint).parent / "cameras.npz", semantics, cfg.holdout_every)
+        cameras = Path(checkpoint).parent / "cameras.npz" if cameras is None else cameras
+        views = load_training_views(frames_dir, cameras, semantics, cfg.holdout_every)
     trainer = build_trainer(checkpoint, cfg)
     return extract_mesh(trainer.model, trainer.scene.scale_mat, cfg.mesh_resolution, out_path, views=views)

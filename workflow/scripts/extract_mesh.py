@@ -7,4 +7,4 @@ from hhor.config import NeusConfig, section
 from hhor.neus.mesh import mesh_from_checkpoint
 
 mesh_from_checkpoint(snakemake.input.checkpoint, snakemake.output[0], section(NeusConfig, snakemake.params.neus, "neus"),
-                     frames_dir=snakemake.input.frames, semantics=snakemake.input.semantics)
+                     frames_dir=snakemake.input.frames, semantics=snakemake.input.semantics, cameras=snakemake.input.cameras)
