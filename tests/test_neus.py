@@ -444,3 +444,6 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
     np.savez(tmp_path / "cams" / "cameras.npz", **cams, observed=np.zeros(20, bool))
     with pytest.raises(ValueError, match="no frame has an observed camera"):
         load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
+    np.savez(tmp_path / "cams" / "cameras.npz", **cams, observed=np.arange(20) % 10 == 5)  # only held-out frames
+    with pytest.raises(ValueError, match="no frame to train on"):
+        load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")

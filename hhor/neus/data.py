@@ -152,6 +152,9 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     ids = np.arange(n)
     holdout = holdout_mask(n, holdout_every)
     use = observed | use_interpolated
+    if not (use & ~holdout).any():
+        raise ValueError(f"{cameras_dir / 'cameras.npz'}: no frame to train on ({int(observed.sum())} of {n} observed, "
+                         f"every {holdout_every}th held out)")
     return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
                  torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout & use], ids[holdout & use])
 
