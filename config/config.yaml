@@ -91,7 +91,8 @@ neus:
   eikonal_fraction: 0.25  # random fraction of samples the eikonal term is evaluated on (unbiased); 1: all
   lr: 1.0e-3            # network weights (paper 5e-4)
   grid_lr: 1.0e-2       # grid features
-  pose_lr: 1.0e-3       # per-frame se(3) corrections
+  pose_lr: 3.0e-4       # per-frame se(3) corrections; 1e-3 gave a larger object CD on GT and on tracked cameras
+                        # (README, camera step), 3e-3 larger still
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)

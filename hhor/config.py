@@ -117,7 +117,7 @@ class NeusConfig:
     eikonal_fraction: float = 0.25
     lr: float = 1.0e-3
     grid_lr: float = 1.0e-2
-    pose_lr: float = 1.0e-3
+    pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (README)
     warmup: float = 0.05
     cos_anneal: float = 0.1
     variance_init: float = 0.3  # initial s = exp(10·v) (NeuS: 0.3, s = 20)
