@@ -22,11 +22,9 @@ import numpy as np
 from hhor.config import FitConfig, KeypointsConfig
 from hhor.frames import extract_frames
 from hhor.capture.groundtruth import at_frames, load_ground_truth
-from hhor.eval.hand import hand_metrics
 from hhor.frames import load_frames
-from hhor.hand.fit import fit_hand, fit_sequence
+from hhor.hand.fit import fit_hand
 from hhor.hand.keypoints import Keypoints, detect_keypoints, groundtruth_keypoints
-from hhor.hand.model import load_hand_model
 
 
 def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
@@ -44,17 +42,18 @@ def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
 
 
 def run_groundtruth(capture: Path, work: Path, noise_px: float) -> dict:
-    """Fit the true keypoints + ``noise_px`` Gaussian noise on the frames MediaPipe detected (``work``'s keypoints)."""
+    """Rule fit_hand's fit and scores on the true keypoints + ``noise_px`` Gaussian noise, on the frames where
+    MediaPipe found the hand (``work``'s keypoints); written to ``work/hand_gt_<noise>px/``."""
     _, _, meta = load_frames(work / "frames")
     gt = at_frames(load_ground_truth(capture), meta["source_indices"], str(capture))
     detected = Keypoints.load(work / "hand" / "keypoints.npz")
     kp = groundtruth_keypoints(gt["keypoints_2d"], detected.width, detected.height, detected.side, noise_px, seed=1)
-    kp = Keypoints(np.where(detected.detected[:, None, None], kp.keypoints, np.nan), kp.confidence * detected.detected[:, None],
-                   detected.detected, "groundtruth", kp.side, kp.width, kp.height)
-    fit = fit_sequence(kp, load_hand_model(None, kp.side), gt["K"], FitConfig())
-    m = hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"], gt["w2c"], gt["keypoints_visible"], fit.observed)
-    return {**m, "detection_rate": detected.detection_rate, "fit_seconds": fit.seconds,
-            "reprojection_error_px_median": float(np.nanmedian(fit.reprojection_error))}
+    seen = detected.detected
+    out = work / f"hand_gt_{noise_px:g}px"
+    out.mkdir(parents=True, exist_ok=True)
+    Keypoints(np.where(seen[:, None, None], kp.keypoints, np.nan), kp.confidence * seen[:, None], seen, "groundtruth",
+              kp.side, kp.width, kp.height).save(out / "keypoints.npz")
+    return fit_hand(out / "keypoints.npz", work / "frames", out, FitConfig(), capture_dir=capture, min_detected_fraction=0.0)
 
 
 def median_row(ms: list[dict]) -> dict:
