@@ -99,6 +99,8 @@ neus:
   s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned)
   s_until: 0.5          # fraction of iterations at which the floor reaches s_end
   guided_weighting: silhouette  # guided sampling: weight rays by uniform/guided class share in the mask+semantic losses (none: plain means, all: colour too)
+  background_band: 0.04  # guided sampling draws background rays within this fraction of min(H, W) of the hand+object silhouette
+                         # (0: anywhere); drawn anywhere, the few late background rays missed the finger-object gaps, which filled up
   weight_mask: 5.0
   weight_eikonal: 0.1
   weight_semantic: 0.1

@@ -124,6 +124,7 @@ class NeusConfig:
     s_end: float = 600.0  # scheduled floor of s rises geometrically from exp(10·variance_init) to this; 0: off
     s_until: float = 0.5  # fraction of iterations at which the floor reaches s_end
     guided_weighting: Literal["none", "silhouette", "all"] = "silhouette"  # guided sampling: which losses get π/q ray weights
+    background_band: float = 0.04  # guided sampling: background rays within this fraction of min(H, W) of the silhouette; 0: anywhere
     weight_mask: float = 5.0
     weight_eikonal: float = 0.1
     weight_semantic: float = 0.1

@@ -16,7 +16,7 @@ from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
-from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere
+from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.trainer import Trainer, s_floor
 
@@ -159,6 +159,38 @@ def test_samplers_draw_only_pixels_whose_rays_cross_the_sphere():
         assert footprint.reshape(-1)[drawn].all()
     uniform = GuidedRaySampler(labels, total_steps=10, start=None, end=None, eligible=footprint)
     assert len(np.unique(uniform.sample(20000).numpy())) > 0.9 * footprint.sum()  # all eligible pixels are reachable
+
+
+def test_silhouette_band_against_brute_force_distances():
+    labels = np.zeros((2, 30, 40), np.uint8)
+    labels[0, 10:15, 12:20] = 1
+    labels[0, 15:18, 14:22] = 2
+    band = silhouette_band(labels, 4.0)
+    fg = np.argwhere(labels[0] > 0)
+    yx = np.stack(np.mgrid[0:30, 0:40], -1).reshape(-1, 2)
+    nearest = np.sqrt(((yx[:, None] - fg[None]) ** 2).sum(-1)).min(1).reshape(30, 40)
+    expected = (labels[0] == 0) & (nearest <= 4.0)
+    assert (band[0] == expected).mean() > 0.995 and band[0].sum() > 50
+    assert not band[0][labels[0] > 0].any()
+    assert not band[1].any()  # no foreground in frame 1: empty band
+
+
+def test_guided_background_rays_come_from_the_pool_with_unchanged_weights():
+    labels = np.zeros((2, 40, 50), np.uint8)
+    labels[:, 10:20, 10:30] = 1
+    labels[:, 25:35, 5:45] = 2
+    pool = silhouette_band(labels, 3.0)
+    plain = GuidedRaySampler(labels, total_steps=10)
+    banded = GuidedRaySampler(labels, total_steps=10, background_pool=pool)
+    assert torch.allclose(plain.class_weights(), banded.class_weights())  # π over all eligible background
+    flat, drawn = labels.reshape(-1), banded.sample(4000).numpy()
+    background = drawn[flat[drawn] == 0]
+    assert len(background) > 1000 and pool.reshape(-1)[background].all()
+    assert not pool.reshape(-1)[plain.sample(4000).numpy()].all()  # without the pool they land anywhere
+    uniform = GuidedRaySampler(labels, total_steps=10, start=None, end=None, background_pool=pool)
+    assert not pool.reshape(-1)[uniform.sample(4000).numpy()].all()  # uniform sampling ignores the pool
+    with pytest.raises(ValueError, match="background pool has"):
+        GuidedRaySampler(labels, total_steps=10, background_pool=pool[:1])
 
 
 def test_class_weights_make_guided_means_match_uniform_sampling():

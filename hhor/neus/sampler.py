@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
@@ -123,6 +124,21 @@ def hierarchical_samples(rays_o, rays_d, near, far, sdf_fn, n_samples: int, n_im
     return (z, sdf) if return_sdf else z
 
 
+def silhouette_band(labels: np.ndarray, radius_px: float) -> np.ndarray:
+    """(N, H, W) bool: background pixels (label 0) within ``radius_px`` (Euclidean) of a foreground pixel.
+
+    ``labels``: (N, H, W) uint8, 0 background. A frame without foreground has an empty band.
+    """
+    out = np.zeros(labels.shape, bool)
+    for i, frame in enumerate(np.asarray(labels)):
+        background = (frame == 0).astype(np.uint8)
+        if background.all():
+            continue
+        distance = cv2.distanceTransform(background, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        out[i] = (background > 0) & (distance <= radius_px)
+    return out
+
+
 class GuidedRaySampler:
     """Class-stratified pixel batches with fractions moving linearly over training (HHOR's guided sampling).
 
@@ -132,13 +148,20 @@ class GuidedRaySampler:
     of the scene and would only teach empty space already outside it). The step counter and random state are in
     :meth:`state_dict`, so the schedule survives a resume.
 
+    ``background_pool`` (guided batches only) restricts their background rays to those pixels, e.g. the band
+    around the silhouette (:func:`silhouette_band`): late in training the background gets 10 % of the rays, and
+    drawn anywhere they rarely pass through the narrow gaps between fingers and object, which then fill up.
+    Background far from the silhouette is learnt early (opacity ~ 0) and adds almost nothing to the mask loss, so
+    the π/q weights (π still over all eligible background) keep estimating the uniform loss.
+
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
         eligible: (N, H, W) bool, or None for every pixel.
+        background_pool: (N, H, W) bool, or None for all eligible background.
     """
 
     def __init__(self, labels: np.ndarray, total_steps: int, start=(0.35, 0.35, 0.30), end=(0.10, 0.10, 0.80), seed: int = 0,
-                 eligible: np.ndarray | None = None):
+                 eligible: np.ndarray | None = None, background_pool: np.ndarray | None = None):
         flat = np.asarray(labels).reshape(-1)
         keep = np.ones(flat.size, bool) if eligible is None else np.asarray(eligible, bool).reshape(-1)
         if keep.shape != flat.shape:
@@ -147,6 +170,13 @@ class GuidedRaySampler:
         self.pixels = torch.from_numpy(np.flatnonzero(keep).astype(np.int64))
         self.by_class = [torch.from_numpy(np.flatnonzero((flat == c) & keep).astype(np.int64)) for c in range(3)]
         self.share = np.array([len(c) for c in self.by_class], float) / max(len(self.pixels), 1)  # (3,) uniform fractions
+        if background_pool is not None and start is not None:
+            pool = np.asarray(background_pool, bool).reshape(-1)
+            if pool.shape != flat.shape:
+                raise ValueError(f"background pool has {pool.size} pixels, labels {flat.size}")
+            in_pool = torch.from_numpy(pool[self.by_class[0].numpy()])
+            if in_pool.any():  # else (no silhouette in any frame) keep all background
+                self.by_class[0] = self.by_class[0][in_pool]
         self.total_steps = max(int(total_steps), 1)
         self.start = None if start is None else np.asarray(start, float)
         self.end = None if end is None else np.asarray(end, float)

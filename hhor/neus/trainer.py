@@ -9,6 +9,10 @@ so late in training (80 % object rays) the silhouette loss sees few background r
 ``neus.guided_weighting: silhouette`` (default) weights the mask and semantic terms per ray by
 ``π_c / q_c`` (class share among all eligible pixels / guided fraction), which keeps their expectation that of
 uniform sampling; the colour loss still concentrates on the object. ``none`` is the release's behaviour.
+A second deviation: the guided batches draw their background rays from a band around the hand+object silhouette
+(``neus.background_band``, a fraction of the frame's smaller side), not from all the background: the few late
+background rays otherwise rarely cross the gaps between fingers and object, and those gaps filled with surface
+(orange, default profile, object Chamfer 3.2 % with background anywhere, 1.5 % with the band; README).
 
 Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
 ``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
@@ -37,7 +41,7 @@ from hhor.neus.fields import make_field
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.poses import PoseRefinement
 from hhor.neus.renderer import NeuSRenderer
-from hhor.neus.sampler import GuidedRaySampler
+from hhor.neus.sampler import GuidedRaySampler, silhouette_band
 from hhor.video import write_image
 from hhor.viz import image_grid
 
@@ -113,7 +117,10 @@ class Trainer:
         train_labels = scene.labels[scene.train_ids].numpy()
         start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
         eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
-        self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, **start_end)
+        pool = None
+        if self.variant.guided_sampling and cfg.background_band > 0:
+            pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
+        self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)

@@ -113,6 +113,7 @@ properties:
       s_end: {type: number, minimum: 0}
       s_until: {type: number, minimum: 0, maximum: 1}
       guided_weighting: {enum: [none, silhouette, all]}
+      background_band: {type: number, minimum: 0, maximum: 1}
       weight_mask: {type: number, minimum: 0}
       weight_eikonal: {type: number, minimum: 0}
       weight_semantic: {type: number, minimum: 0}
