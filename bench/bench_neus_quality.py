@@ -10,11 +10,14 @@ GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/
 ``gt_mesh.ply`` (the object at its grasp pose, hand-canonical frame, metres) by :func:`hhor.eval.geometry.mesh_chamfer`
 — symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling — and by the
 ``evaluate`` rule's metric (:func:`hhor.eval.evaluate.score_meshes`: GT-bbox normalisation, multi-start rigid ICP).
+The pipeline's object mesh — ``split_mesh`` then ``fill_mesh`` with config.yaml's ``post`` section — is scored too,
+canonical (no ICP) and after ICP, as the ``evaluate`` rule scores ``object_filled.ply``: the Poisson fill closes
+the surface the hand covered, which the bare object part lacks.
 ``--tracked DIR`` trains on the tracked cameras ``DIR/<obj>/hand/cameras.npz`` and the frames ``DIR/<obj>/frames``
 of ``bench/bench_hand_fit.py`` instead of the GT cameras (GT semantic maps still): their world frame is the fitted
 hand's, so only the ICP column is meaningful.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
-the same after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
+the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
 """
 
@@ -27,14 +30,15 @@ import numpy as np
 import trimesh
 import yaml
 
-from hhor.config import EvalConfig, NeusConfig, section
+from hhor.config import EvalConfig, NeusConfig, PostConfig, section
 from hhor.eval.evaluate import score_meshes
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.frames import extract_frames
 from hhor.neus.data import write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.trainer import train_variant
-from hhor.post.split import OBJECT, submesh
+from hhor.post.fill import fill_holes
+from hhor.post.split import OBJECT, split_object, submesh
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -68,6 +72,10 @@ def object_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return submesh(mesh, (np.asarray(mesh.vertex_attributes["label"])[mesh.faces] == OBJECT).all(1))
 
 
+def post_config() -> PostConfig:
+    return section(PostConfig, yaml.safe_load((REPO / "config/config.yaml").read_text())["post"], "post")
+
+
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None) -> dict:
     if tracked is None:
         frames, cameras = work / "frames", work / "cameras_gt"
@@ -87,8 +95,12 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     part = object_part(mesh)
     cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
     icp_pct = score_meshes(part, gt, EvalConfig(), canonical=False)[0]["cd_pct"] if len(part.faces) else float("nan")
+    filled = fill_holes(split_object(mesh, post_config()), post_config())
+    filled.export(out / "object_filled.ply")
+    scores = score_meshes(filled, gt, EvalConfig(), canonical=True)[0]
     row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
-           "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct, "train_frames": metrics["train_frames"],
+           "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct,
+           "filled_pct_diag": scores["cd_canonical_pct"], "filled_icp_pct_diag": scores["cd_pct"], "train_frames": metrics["train_frames"],
            "holdout_psnr": metrics["holdout_psnr_fg"],
            "holdout_psnr_object": metrics["holdout_psnr_object"], "iterations": metrics["iterations"]}
     (out / "quality.json").write_text(json.dumps(row, indent=1))
@@ -103,12 +115,12 @@ def main() -> None:
     rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked)
             for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  overrides {' '.join(args.set) or '-'}")
-    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'PSNR':>6s} {'PSNR ob':>7s}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
         psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
-              f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {psnr:6.2f} {psnr_obj:7.2f}")
+              f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {r['filled_pct_diag']:7.2f} {r['filled_icp_pct_diag']:8.2f} {psnr:6.2f} {psnr_obj:7.2f}")
 
 
 if __name__ == "__main__":
