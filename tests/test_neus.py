@@ -16,7 +16,7 @@ from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
-from hhor.neus.poses import PoseRefinement, adjoint, adjoint_inverse, se3_exp, skew
+from hhor.neus.poses import se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.trainer import Trainer, s_floor
@@ -482,40 +482,13 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
         load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
 
 
-def _random_rigid(n: int, seed: int = 0) -> torch.Tensor:
-    from scipy.spatial.transform import Rotation
 
-    T = torch.eye(4).repeat(n, 1, 1)
-    T[:, :3, :3] = torch.tensor(Rotation.random(n, random_state=seed).as_matrix(), dtype=torch.float32)
-    T[:, :3, 3] = torch.randn(n, 3, generator=torch.Generator().manual_seed(seed))
-    return T
-
-
-def test_se3_exp_and_adjoint_against_the_matrix_exponential():
+def test_se3_exp_against_the_matrix_exponential():
     xi = 0.3 * torch.randn(6, 6, generator=torch.Generator().manual_seed(1))
     twist = torch.zeros(6, 4, 4)
     twist[:, :3, :3] = skew(xi[:, :3])
     twist[:, :3, 3] = xi[:, 3:]
     assert torch.allclose(se3_exp(xi), torch.linalg.matrix_exp(twist), atol=1e-5)
-    T = _random_rigid(6)
-    assert torch.allclose(T @ se3_exp(xi), se3_exp(adjoint(T, xi)) @ T, atol=1e-5)  # T exp(ξ) = exp(Ad_T ξ) T
-    assert torch.allclose(adjoint_inverse(T, adjoint(T, xi)), xi, atol=1e-5)
-
-
-def test_pose_refinement_removes_the_common_motion_of_the_world():
-    c2w = _random_rigid(5, seed=2)
-    trained = torch.tensor([True, True, False, True, True])
-    poses = PoseRefinement(5, anchor=(c2w, trained))
-    zeta = torch.tensor([0.02, -0.01, 0.03, 0.01, 0.02, -0.02])
-    with torch.no_grad():  # every camera moved by one world motion exp(ζ): invisible in the images
-        poses.xi.copy_(adjoint_inverse(c2w, zeta.expand(5, 6)))
-    assert poses.corrections().abs().max() < 1e-6
-    assert torch.allclose(poses.refine_all(c2w), c2w, atol=1e-6)
-    with torch.no_grad():  # one camera moved: kept, less its 1/4 share spread as a common motion
-        poses.xi.zero_()
-        poses.xi[1] = zeta
-    world = adjoint(c2w, poses.corrections())[trained]
-    assert world.mean(0).abs().max() < 1e-6
-    assert torch.allclose(world[1] - world[0], adjoint(c2w[1], zeta), atol=1e-6)
-    assert "anchor_c2w" not in poses.state_dict()  # checkpoints hold ξ only
-    assert torch.equal(PoseRefinement(5).corrections(), PoseRefinement(5).xi)
+    points = torch.randn(6, 3, generator=torch.Generator().manual_seed(2))
+    T = se3_exp(xi)
+    assert torch.allclose(se3_apply(xi, points), (T[:, :3, :3] @ points[..., None])[..., 0] + T[:, :3, 3], atol=1e-5)

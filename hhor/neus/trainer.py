@@ -104,9 +104,7 @@ class Trainer:
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
                                   eikonal_fraction=cfg.eikonal_fraction).to(self.device)
-        trained = torch.zeros(n, dtype=torch.bool)
-        trained[torch.as_tensor(scene.train_ids)] = True
-        self.poses = PoseRefinement(n, anchor=(scene.c2w, trained)).to(self.device) if self.variant.pose_refinement else None
+        self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
         grid_params = [p for name, p in self.model.named_parameters() if name.endswith("grid.table")]
         grid_ids = {id(p) for p in grid_params}
         groups = [{"params": [p for p in self.model.parameters() if id(p) not in grid_ids], "lr": cfg.lr, "name": "net"}]
