@@ -482,7 +482,6 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
         load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
 
 
-
 def test_se3_exp_against_the_matrix_exponential():
     xi = 0.3 * torch.randn(6, 6, generator=torch.Generator().manual_seed(1))
     twist = torch.zeros(6, 4, 4)
