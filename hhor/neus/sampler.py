@@ -151,8 +151,9 @@ class GuidedRaySampler:
     ``background_pool`` (guided batches only) restricts their background rays to those pixels, e.g. the band
     around the silhouette (:func:`silhouette_band`): late in training the background gets 10 % of the rays, and
     drawn anywhere they rarely pass through the narrow gaps between fingers and object, which then fill up.
-    Background far from the silhouette is learnt early (opacity ~ 0) and adds almost nothing to the mask loss, so
-    the π/q weights (π still over all eligible background) keep estimating the uniform loss.
+    π in the π/q weights stays the share of all eligible background, so the band's rays carry the weight of the
+    whole background: where the band holds ~5 % of it (orange), the mask loss weights background near the
+    silhouette ~20× more than uniform sampling would. That is the setting measured in the README.
 
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
