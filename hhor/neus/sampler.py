@@ -152,8 +152,8 @@ class GuidedRaySampler:
     around the silhouette (:func:`silhouette_band`): late in training the background gets 10 % of the rays, and
     drawn anywhere they rarely pass through the narrow gaps between fingers and object, which then fill up.
     π in the π/q weights stays the share of all eligible background, so the band's rays carry the weight of the
-    whole background: where the band holds ~5 % of it (orange), the mask loss weights background near the
-    silhouette ~20× more than uniform sampling would. That is the setting measured in the README.
+    whole eligible background: on orange the band holds 51 % of it, so the mask loss weights background near the
+    silhouette about 2× more than uniform sampling would. That is the setting measured in the README.
 
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
