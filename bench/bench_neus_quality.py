@@ -95,10 +95,12 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     part = object_part(mesh)
     cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
     icp_pct = score_meshes(part, gt, EvalConfig(), canonical=False)[0]["cd_pct"] if len(part.faces) else float("nan")
-    post = post_config()
-    filled = fill_holes(split_object(mesh, post), post)
-    filled.export(out / "object_filled.ply")
-    scores = score_meshes(filled, gt, EvalConfig(), canonical=True)[0]
+    scores = {"cd_canonical_pct": float("nan"), "cd_pct": float("nan")}
+    if len(part.faces):  # else split_mesh has nothing to keep: NaN like the columns above
+        post = post_config()
+        filled = fill_holes(split_object(mesh, post), post)
+        filled.export(out / "object_filled.ply")
+        scores = score_meshes(filled, gt, EvalConfig(), canonical=True)[0]
     row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
            "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct,
            "filled_pct_diag": scores["cd_canonical_pct"], "filled_icp_pct_diag": scores["cd_pct"], "train_frames": metrics["train_frames"],
