@@ -19,7 +19,7 @@ from hhor.neus.renderer import neus_alpha, volume_weights
 from hhor.neus.poses import se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
-from hhor.neus.trainer import Trainer, s_floor
+from hhor.neus.trainer import Trainer, interpolate_frames, s_floor
 
 torch.set_num_threads(2)
 
@@ -359,6 +359,43 @@ def test_holdout_psnr_object_is_over_object_pixels(tmp_path):
     assert metrics["holdout_psnr_object"] == pytest.approx(expect(obj), abs=1e-3)
     assert metrics["holdout_psnr_fg"] == pytest.approx(expect(fg), abs=1e-3)
     assert abs(metrics["holdout_psnr_object"] - metrics["holdout_psnr_fg"]) > 1e-3
+
+
+def test_interpolate_frames_fills_the_unknown_rows_linearly():
+    values = torch.tensor([[0.0, 1.0], [9.0, 9.0], [4.0, -3.0], [9.0, 9.0], [9.0, 9.0], [10.0, 0.0], [9.0, 9.0]])
+    out = interpolate_frames(values, np.array([0, 2, 5]))
+    expect = [[0.0, 1.0], [2.0, -1.0], [4.0, -3.0], [6.0, -2.0], [8.0, -1.0], [10.0, 0.0], [10.0, 0.0]]  # last: held
+    assert torch.allclose(out, torch.tensor(expect)) and out.dtype == values.dtype
+
+
+def test_held_out_frames_get_their_neighbours_parameters(tmp_path):
+    """After ``write_outputs`` a held-out frame's appearance code, deformation code and pose correction lie between
+    those of the trained frames either side, and its written camera is the refined one."""
+    scene = toy_scene()
+    trainer = Trainer(scene, replace(TINY, iterations=4), "deformation", tmp_path)
+    for _ in range(4):
+        trainer.step()
+    held = int(scene.holdout_ids[0])
+    assert held - 1 in scene.train_ids and held + 1 in scene.train_ids
+    tables = [trainer.model.appearance.weight, trainer.model.deformation.latents.weight, trainer.poses.xi]
+    for table in tables:  # make the neighbours differ, so the midpoint is a real check
+        with torch.no_grad():
+            table[held - 1] += 0.01
+    expect = [0.5 * (t[held - 1] + t[held + 1]).detach().clone() for t in tables]
+    trainer.write_outputs({})
+    for table, e in zip(tables, expect):
+        assert torch.allclose(table[held], e, atol=1e-6)
+    w2c = np.load(tmp_path / "cameras.npz")["w2c"]
+    assert np.allclose(w2c[held], trainer.refined_w2c()[held]) and not np.allclose(w2c[held], np.linalg.inv(
+        _metric_c2w(trainer, held)), atol=1e-7)
+
+
+def _metric_c2w(trainer, frame: int) -> np.ndarray:
+    """The unrefined camera-to-world of ``frame`` in metres."""
+    c2w = trainer.c2w[frame].double().cpu().numpy().copy()
+    S = trainer.scene.scale_mat
+    c2w[:3, 3] = c2w[:3, 3] * S[0, 0] + S[:3, 3]
+    return c2w
 
 
 def _look_at_origin(eye: np.ndarray) -> np.ndarray:

@@ -83,6 +83,18 @@ def s_floor(progress: float, start: float, end: float, until: float) -> float:
     return float(start * (end / start) ** r)
 
 
+def interpolate_frames(values: torch.Tensor, known: np.ndarray) -> torch.Tensor:
+    """Per-frame parameters (N, D) with the rows not in ``known`` (frame indices) replaced by linear
+    interpolation along the frame index between the nearest known rows (the nearest one beyond the ends)."""
+    known = np.unique(np.asarray(known, np.int64))
+    if len(known) == 0:
+        return values.clone()
+    table = values.detach().double().cpu().numpy()
+    frames = np.arange(len(table))
+    out = np.stack([np.interp(frames, known, table[known, d]) for d in range(table.shape[1])], 1)
+    return torch.from_numpy(out).to(values)
+
+
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
     """Peak signal-to-noise ratio of images in [0, 1]."""
     return float(-10.0 * torch.log10(((a.detach() - b.detach()) ** 2).mean().clamp(min=1e-10)))
@@ -247,6 +259,21 @@ class Trainer:
         self._set_s_floor()
 
     # ----------------------------------------------------------------- outputs
+    @torch.no_grad()
+    def fill_untrained_frames(self) -> None:
+        """Give the frames never trained on (held-out, or with an interpolated camera) the per-frame parameters of
+        their time neighbours: appearance code, deformation code and pose correction, linearly interpolated between
+        the nearest trained frames. The video is continuous and held-out frames sit between trained ones, so this
+        is what those parameters most likely were (the mean code and a zero correction ignore the pose refinement's
+        and the slip's drift). Training never reads these rows."""
+        tables = [self.model.appearance.weight]
+        if self.model.deformation is not None:
+            tables.append(self.model.deformation.latents.weight)
+        if self.poses is not None:
+            tables.append(self.poses.xi)
+        for table in tables:
+            table.copy_(interpolate_frames(table, self.scene.train_ids))
+
     def refined_w2c(self) -> np.ndarray:
         """(N, 4, 4) world-to-camera in metres (hand-canonical frame), after pose refinement."""
         with torch.no_grad():
@@ -258,18 +285,18 @@ class Trainer:
 
     @torch.no_grad()
     def render_image(self, frame_id: int, scale: float, chunk: int = 1024) -> dict[str, np.ndarray]:
-        """Render frame ``frame_id`` at ``scale`` × resolution: rgb (h, w, 3), opacity (h, w), semantic (h, w)."""
+        """Render frame ``frame_id`` at ``scale`` × resolution: rgb (h, w, 3), opacity (h, w), semantic (h, w).
+        A frame never trained on needs :meth:`fill_untrained_frames` first."""
         self.model.eval()
         H, W = self.scene.hw
         h, w = max(1, round(H * scale)), max(1, round(W * scale))
         v, u = torch.meshgrid(torch.arange(h, device=self.device), torch.arange(w, device=self.device), indexing="ij")
         u, v = ((u.reshape(-1) + 0.5) / scale - 0.5), ((v.reshape(-1) + 0.5) / scale - 0.5)
-        trained = frame_id in set(self.scene.train_ids.tolist())
         fid = torch.full_like(u, frame_id, dtype=torch.long)
         rays_o, rays_d = pixel_rays(self.K, self.cameras(fid), u, v)
         parts = {"rgb": [], "opacity": [], "semantic": []}
         for i in range(0, len(u), chunk):
-            out = self.model(rays_o[i:i + chunk], rays_d[i:i + chunk], fid[i:i + chunk] if trained else None, perturb=False)
+            out = self.model(rays_o[i:i + chunk], rays_d[i:i + chunk], fid[i:i + chunk], perturb=False)
             for k in parts:
                 parts[k].append(out[k])
         rgb = torch.cat(parts["rgb"]).reshape(h, w, 3)
@@ -279,7 +306,9 @@ class Trainer:
     def write_outputs(self, train_stats: dict) -> dict:
         """``cameras.npz``, ``holdout.jpg`` and ``metrics.json``: held-out PSNR over the object+hand pixels
         (``holdout_psnr_fg``, labels > 0) and over the object pixels (``holdout_psnr_object``, label 2), each the
-        mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none)."""
+        mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none).
+        Held-out frames are rendered, and their cameras written, with :meth:`fill_untrained_frames`."""
+        self.fill_untrained_frames()
         np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c(),
                  observed=self.scene.observed)
         tiles, names, psnrs, psnrs_obj = [], [], [], []
