@@ -176,14 +176,15 @@ def test_silhouette_band_against_brute_force_distances():
     assert not band[1].any()  # no foreground in frame 1: empty band
 
 
-def test_guided_background_rays_come_from_the_pool_with_unchanged_weights():
+def test_guided_background_rays_come_from_the_pool_with_the_pools_weight():
     labels = np.zeros((2, 40, 50), np.uint8)
     labels[:, 10:20, 10:30] = 1
     labels[:, 25:35, 5:45] = 2
     pool = silhouette_band(labels, 3.0)
     plain = GuidedRaySampler(labels, total_steps=10)
     banded = GuidedRaySampler(labels, total_steps=10, background_pool=pool)
-    assert torch.allclose(plain.class_weights(), banded.class_weights())  # π over all eligible background
+    in_pool = (pool & (labels == 0)).sum() / (labels == 0).sum()
+    assert torch.allclose(banded.class_weights(), plain.class_weights() * torch.tensor([in_pool, 1.0, 1.0]).float())
     flat, drawn = labels.reshape(-1), banded.sample(4000).numpy()
     background = drawn[flat[drawn] == 0]
     assert len(background) > 1000 and pool.reshape(-1)[background].all()
@@ -208,6 +209,13 @@ def test_class_weights_make_guided_means_match_uniform_sampling():
     assert abs(loss.reshape(-1)[idx].mean() - loss.mean()) > 0.5 * loss.mean()  # the plain mean is far off
     uniform = GuidedRaySampler(labels, total_steps=1, start=None, end=None)
     assert torch.allclose(uniform.class_weights(), torch.ones(3))
+    pool = rng.random(labels.shape) < 0.3  # with a background pool: the mean over the pool and the foreground
+    pooled = GuidedRaySampler(labels, total_steps=1, start=(0.1, 0.1, 0.8), end=(0.1, 0.1, 0.8), background_pool=pool)
+    w, idx = pooled.class_weights().numpy(), pooled.sample(200_000).numpy()
+    lab = labels.reshape(-1)[idx]
+    weighted = (loss.reshape(-1)[idx] * w[lab]).sum() / w[lab].sum()
+    target = loss[(labels > 0) | pool].mean()
+    assert abs(weighted - target) < 0.02 * target
 
 
 TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")

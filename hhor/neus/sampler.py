@@ -151,9 +151,10 @@ class GuidedRaySampler:
     ``background_pool`` (guided batches only) restricts their background rays to those pixels, e.g. the band
     around the silhouette (:func:`silhouette_band`): late in training the background gets 10 % of the rays, and
     drawn anywhere they rarely pass through the narrow gaps between fingers and object, which then fill up.
-    π in the π/q weights stays the share of all eligible background, so the band's rays carry the weight of the
-    whole eligible background: on orange the band holds 51 % of it, so the mask loss weights background near the
-    silhouette about 2× more than uniform sampling would. That is the setting measured in the README.
+    π of the background is then the pool's share of the eligible pixels, so the π/q-weighted losses estimate
+    their mean under uniform sampling of the pool and the foreground. (Giving the pool's rays the whole
+    background's π instead, i.e. weighting the band about 2× on orange, gave 0.15 % more canonical Chamfer on the
+    filled object and 1.1 dB less held-out object PSNR, mean of 4 objects at the default profile: README.)
 
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.
@@ -178,6 +179,7 @@ class GuidedRaySampler:
             in_pool = torch.from_numpy(pool[self.by_class[0].numpy()])
             if in_pool.any():  # else (no silhouette in any frame) keep all background
                 self.by_class[0] = self.by_class[0][in_pool]
+                self.share[0] = len(self.by_class[0]) / max(len(self.pixels), 1)  # π of the pool, not of all background
         self.total_steps = max(int(total_steps), 1)
         self.start = None if start is None else np.asarray(start, float)
         self.end = None if end is None else np.asarray(end, float)

@@ -12,7 +12,8 @@ uniform sampling; the colour loss still concentrates on the object. ``none`` is 
 A second deviation: the guided batches draw their background rays from a band around the hand+object silhouette
 (``neus.background_band``, a fraction of the frame's smaller side), not from all the background: the few late
 background rays otherwise rarely cross the gaps between fingers and object, and those gaps filled with surface
-(default profile, object Chamfer in % of the diagonal: orange 3.2 -> 1.8, mean of 4 objects 2.3 -> 1.9; README).
+(default profile, object part's Chamfer in % of the diagonal: orange 3.2 -> 2.3, mean of 4 objects 2.3 -> 2.0;
+README). The band's rays carry the band's own π, so the weighted losses stay those of uniform sampling over it.
 
 Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
 ``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
