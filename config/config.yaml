@@ -117,12 +117,15 @@ neus:
 
 post:
   min_component_fraction: 0.1  # split: keep components with >= this fraction of the largest's area (drops floaters)
-  sample_points: 100000     # fill: oriented surface samples (outward face normals) fed to screened Poisson
-  poisson_depth: 8          # fill: Poisson octree depth
-  poisson_scale: 1.5        # fill: Poisson cube / samples' bbox (1.1 clips fills that bulge past the bbox)
-  trim_distance: 0.15       # fill: drop Poisson vertices farther than this x bbox diagonal from every sample (0: off)
-  density_quantile: 0.0     # fill: drop Poisson vertices below this density quantile (0: off; it cuts the hole fills)
-  close_holes: true         # fill: close the holes trimming leaves (pymeshlab) so the mesh stays watertight
+  fill_method: fair         # fill: fair (close each hole, refine the patch, fair it to a thin-plate surface) or
+                            # poisson (screened Poisson of the whole object; its fills bulged: README)
+  fair_rings: 2             # fill (fair): rings of input vertices around each patch faired with it (the ragged hand/object border)
+  sample_points: 100000     # fill (poisson): oriented surface samples (outward face normals) fed to screened Poisson
+  poisson_depth: 8          # fill (poisson): Poisson octree depth
+  poisson_scale: 1.5        # fill (poisson): Poisson cube / samples' bbox (1.1 clips fills that bulge past the bbox)
+  trim_distance: 0.15       # fill (poisson): drop Poisson vertices farther than this x bbox diagonal from every sample (0: off)
+  density_quantile: 0.0     # fill (poisson): drop Poisson vertices below this density quantile (0: off; it cuts the hole fills)
+  close_holes: true         # fill (poisson): close the holes trimming leaves (pymeshlab) so the mesh stays watertight
   seed: 0
 
 evaluate:

@@ -178,6 +178,8 @@ class PostConfig:
     """
 
     min_component_fraction: float = 0.1  # keep components with at least this fraction of the largest's area
+    fill_method: str = "fair"  # fair: close each hole and fair the patch (thin plate); poisson: screened Poisson
+    fair_rings: int = 2  # fair: rings of input vertices around each patch that are faired with it
     sample_points: int = 100_000  # oriented surface samples fed to Poisson
     poisson_depth: int = 8  # octree depth of the screened Poisson reconstruction
     poisson_scale: float = 1.5  # Poisson cube / samples' bbox (1.1 clips fills that bulge past the samples' bbox)

@@ -1,5 +1,6 @@
-"""Mesh post-processing: split the object from the hand by labels, fill the holes by screened Poisson."""
+"""Mesh post-processing: split the object from the hand by labels, fill the holes (faired patches or screened Poisson)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,10 +10,12 @@ import trimesh
 from hhor.config import EvalConfig, PostConfig, load_config, stage_config
 from hhor.eval.geometry import mesh_chamfer
 from hhor.post import fill_holes, fill_mesh, split_mesh, split_object
+from hhor.post.fill import fair_vertices, fill_holes_with_info
 from hhor.post.meshio import load_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = PostConfig(sample_points=20_000, poisson_depth=6)
+POISSON = replace(FAST, fill_method="poisson")
 
 
 def _sphere(centre, radius, label, subdivisions=3, rgb=(200, 100, 50)):
@@ -107,10 +110,10 @@ def _holed_sphere(radius=0.04, cut=0.6):
     return m, s
 
 
-def test_fill_closes_a_hole_without_ballooning():
+def test_poisson_fill_closes_a_hole_without_ballooning():
     holed, full = _holed_sphere()
     assert not holed.is_watertight
-    filled = fill_holes(holed, FAST)
+    filled = fill_holes(holed, POISSON)
     assert filled.is_watertight
     diag = np.linalg.norm(full.bounds[1] - full.bounds[0])
     assert mesh_chamfer(filled, full, 20_000) < 0.01 * diag  # stays on the sphere, the cap is filled
@@ -123,7 +126,7 @@ def test_fill_closes_a_hole_without_ballooning():
 def test_fill_trims_the_balloon_of_an_open_surface():
     """A hemisphere: untrimmed Poisson bulges far past the data; trimming + hole closing keeps it near the data."""
     holed, _ = _holed_sphere(cut=0.0)
-    filled = fill_holes(holed, FAST)
+    filled = fill_holes(holed, POISSON)
     assert filled.is_watertight
     assert filled.vertices[:, 2].max() < 0.15 * np.linalg.norm(holed.bounds[1] - holed.bounds[0])
 
@@ -138,3 +141,45 @@ def test_fill_mesh_files(tmp_path):
     assert (tmp_path / "filled.jpg").stat().st_size > 1000
     with pytest.raises(ValueError, match="no faces"):
         fill_holes(trimesh.Trimesh(np.zeros((3, 3)), np.zeros((0, 3), int)), FAST)
+
+
+def test_fair_vertices_solve_the_thin_plate_equations():
+    """Free vertices satisfy (L² x)_i = 0 with L = D − A built here from the faces; fixed vertices stay put."""
+    mesh = trimesh.creation.icosphere(2, radius=1.0)
+    rng = np.random.default_rng(0)
+    mesh.vertices = mesh.vertices + rng.normal(0, 0.05, mesh.vertices.shape)
+    free = mesh.vertices[:, 2] > 0.5
+    out = fair_vertices(mesh, free)
+    n = len(mesh.vertices)
+    A = np.zeros((n, n))
+    for a, b in np.vstack([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]]):
+        A[a, b] = A[b, a] = 1.0
+    L = np.diag(A.sum(1)) - A
+    assert np.abs((L @ L @ out)[free]).max() < 1e-9
+    assert np.array_equal(out[~free], mesh.vertices[~free])
+    assert np.abs(out[free] - mesh.vertices[free]).max() > 1e-3  # the noise was smoothed away
+
+
+def test_fair_fill_follows_the_surface_and_keeps_the_input_away_from_the_hole():
+    """The faired patch over a fingertip-sized hole in a sphere stays near the sphere (a flat cap would sag 0.4 r;
+    the thin plate sags about 0.15 r), and input vertices several rings from the hole are kept exactly."""
+    radius = 0.04
+    holed, full = _holed_sphere(radius)
+    filled, info = fill_holes_with_info(holed, FAST)
+    assert info["method"] == "fair" and info["watertight"] and info["new_vertices"] > 20
+    assert info["faired_vertices"] > info["new_vertices"]  # the fair_rings rings of the input too
+    r = np.linalg.norm(filled.vertices, axis=1)
+    assert r.max() < 1.01 * radius and r.min() > 0.8 * radius
+    assert mesh_chamfer(filled, full, 20_000) < 0.01 * np.linalg.norm(full.bounds[1] - full.bounds[0])
+    assert filled.volume == pytest.approx(4 / 3 * np.pi * radius ** 3, rel=0.05)
+    assert (filled.visual.vertex_colors[:, :3] == [220, 30, 30]).all()  # colours from the nearest input vertex
+    far = holed.vertices[holed.vertices[:, 2] < 0.3 * radius]
+    assert (np.linalg.norm(filled.vertices[None] - far[:, None], axis=-1).min(1) == 0).all()
+    border_fixed = fill_holes(holed, replace(FAST, fair_rings=0))  # only the patch's new vertices move
+    assert np.linalg.norm(border_fixed.vertices, axis=1).min() > 0.8 * radius
+
+
+def test_fill_rejects_an_unknown_method():
+    holed, _ = _holed_sphere()
+    with pytest.raises(ValueError, match="fill_method"):
+        fill_holes(holed, replace(FAST, fill_method="meshlab"))

@@ -1,6 +1,18 @@
-"""Fill the holes the hand leaves in the object mesh: screened Poisson reconstruction from oriented surface points.
+"""Fill the holes the hand leaves in the object mesh, so that the result is watertight. Two methods
+(``post.fill_method``):
 
-1. ``sample_points`` area-uniform points on the split object mesh, each with its face normal, oriented outward:
+``fair`` (default): close each hole and fair the patch.
+1. Every boundary loop of the split object mesh is closed by pymeshlab's ``meshing_close_holes`` (ear cutting), and
+   the patch is refined to the input's mean edge length, so it has interior vertices.
+2. The patch's new vertices, grown by ``fair_rings`` rings into the input (1: the hole's border loop too; 2: and the
+   ring beyond it), are moved to the discrete thin-plate surface that the other vertices bound: ``(L² x)_i = 0``
+   for each free vertex ``i``, ``L = D − A`` the uniform graph Laplacian. That surface continues the observed
+   surface smoothly (tangent-continuous across the border). Freeing a ring or two of input vertices lets it ignore
+   the ragged border that the semantic split leaves where hand and object meet. The vertices farther out are the
+   input's, unchanged.
+
+``poisson``: screened Poisson reconstruction of the whole object, as the issue first specified.
+1. ``oriented_samples``: area-uniform points on the split object mesh, each with its face normal, oriented outward:
    per connected component the sign is chosen so that the flux ``Σ_f A_f (c_f − ō)·n_f`` (A_f face area, c_f face
    centroid, ō the component's area-weighted centroid) is positive, which holds for an outward-wound surface,
    closed or with holes.
@@ -11,13 +23,18 @@
    ``trim_distance × d`` from every sample (d the input's bbox diagonal) are dropped, and optionally those whose
    Poisson density is below the ``density_quantile`` quantile. Density trimming is off by default because the
    density is lowest exactly on the patches that fill the holes. Then the largest component (by area) is kept.
-4. Watertightness: trimming cuts holes into the closed Poisson surface. With ``close_holes`` they are closed by
-   pymeshlab's ``meshing_close_holes`` (ear-cutting fill of each boundary loop), then the largest component is
-   kept again. The result's ``watertight`` flag (trimesh: every edge shared by exactly two faces, consistently
-   wound) is reported; it is False only if closing failed (e.g. a non-manifold boundary) or ``close_holes`` is off.
-5. Vertex colours from the nearest input vertex.
+4. Watertightness: trimming cuts holes into the closed Poisson surface; with ``close_holes`` they are closed as in
+   ``fair`` step 1 (without refinement), then the largest component is kept again.
 
-All in the input's frame and units (metres, hand-canonical frame).
+Why ``fair`` is the default: Poisson's fills bulge where the hand covered the object. On the default-profile bench
+meshes (GT cameras; orange, bottle, cat, David; README) 26–29 % of the Poisson surface was new and lay 3–6 % of
+the diagonal from the GT, and the filled object was farther from the GT than the split part on 5 of 8 meshes.
+The faired fill (``fair_rings: 2``) gave the lower canonical Chamfer on 7 of those 8 meshes (mean 1.73 → 1.42 %)
+and on 13 of the 14 quick-profile ``vanilla`` meshes of table1 (mean 5.3 → 3.8 %).
+
+Both: the result's ``watertight`` flag (trimesh: every edge shared by exactly two faces, consistently wound) is
+reported; it is False only if closing failed (e.g. a non-manifold boundary) or ``close_holes`` is off (Poisson).
+Vertex colours come from the nearest input vertex. All in the input's frame and units (metres, hand-canonical frame).
 """
 
 from __future__ import annotations
@@ -25,7 +42,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 import trimesh
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from hhor.config import PostConfig
@@ -78,8 +98,9 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int]:
     return submesh(mesh, comp == np.argmax(areas)), len(areas)
 
 
-def close_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Close every boundary loop of ``mesh`` (pymeshlab ``meshing_close_holes``, no hole-size limit)."""
+def close_holes(mesh: trimesh.Trimesh, refine_edge: float | None = None) -> trimesh.Trimesh:
+    """Close every boundary loop of ``mesh`` (pymeshlab ``meshing_close_holes``, no hole-size limit); with
+    ``refine_edge`` (the mesh's units) the patches are refined to about that edge length."""
     import pymeshlab
 
     edges = np.sort(mesh.edges, axis=1)
@@ -90,18 +111,57 @@ def close_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(mesh.vertices, np.float64), face_matrix=np.asarray(mesh.faces, np.int32)))
     ms.meshing_repair_non_manifold_edges()
-    ms.meshing_close_holes(maxholesize=boundary + 10, selfintersection=False, newfaceselected=False)
+    refine = {} if refine_edge is None else {"refinehole": True, "refineholeedgelen": pymeshlab.PureValue(float(refine_edge))}
+    # refinement works on the selected new faces
+    ms.meshing_close_holes(maxholesize=boundary + 10, selfintersection=False, newfaceselected=refine_edge is not None, **refine)
     m = ms.current_mesh()
     return trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True, validate=False)
 
 
-def fill_holes_with_info(mesh: trimesh.Trimesh, cfg: PostConfig) -> tuple[trimesh.Trimesh, dict]:
-    """:func:`fill_holes` plus a dict (Poisson size, trimmed vertices, components, watertight, volume...)."""
-    if len(mesh.faces) == 0:
-        raise ValueError("the mesh has no faces")
-    diag = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
-    if not diag > 0:
-        raise ValueError("the mesh is degenerate (zero-size bounding box)")
+def uniform_laplacian(mesh: trimesh.Trimesh) -> sp.csr_matrix:
+    """(V, V) graph Laplacian ``L = D − A`` of the mesh's edges (A adjacency, D degrees)."""
+    e = np.asarray(mesh.edges_unique)
+    n = len(mesh.vertices)
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    return (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+
+
+def fair_vertices(mesh: trimesh.Trimesh, free: np.ndarray) -> np.ndarray:
+    """Vertices (V, 3) with the ``free`` ones ((V,) bool) moved to the thin-plate surface the others bound:
+    ``(L² x)_i = 0`` for free ``i`` (:func:`uniform_laplacian`). Free vertices of a component without a fixed
+    vertex stay where they are (nothing anchors them)."""
+    V = np.array(mesh.vertices, float)
+    free = np.asarray(free, bool).copy()
+    L = uniform_laplacian(mesh)
+    _, comp = connected_components(L, directed=False)
+    anchored = np.bincount(comp, weights=(~free).astype(float), minlength=comp.max() + 1) > 0
+    free &= anchored[comp]
+    if not free.any():
+        return V
+    M = (L @ L).tocsr()
+    fi, fx = np.flatnonzero(free), np.flatnonzero(~free)
+    V[fi] = splu(M[fi][:, fi].tocsc()).solve(-(M[fi][:, fx] @ V[fx]))
+    return V
+
+
+def fair_fill(mesh: trimesh.Trimesh, rings: int) -> tuple[trimesh.Trimesh, dict]:
+    """Close the holes of ``mesh`` with refined patches and fair them (module docstring, ``fair``); all components
+    kept. Returns the mesh and counts of new and faired vertices."""
+    edge = float(mesh.edges_unique_length.mean())
+    closed = close_holes(mesh, refine_edge=edge)
+    tol = 1e-9 * float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    new = cKDTree(mesh.vertices).query(closed.vertices)[0] > tol
+    free = new.copy()
+    if rings > 0 and new.any():
+        adjacency = uniform_laplacian(closed) != 0
+        for _ in range(rings):
+            free = free | (adjacency @ free)
+    out = trimesh.Trimesh(fair_vertices(closed, free), closed.faces, process=False)
+    return out, {"new_vertices": int(new.sum()), "faired_vertices": int(free.sum())}
+
+
+def poisson_fill(mesh: trimesh.Trimesh, cfg: PostConfig, diag: float) -> tuple[trimesh.Trimesh, dict]:
+    """Trimmed screened Poisson surface of ``mesh``, its largest component, holes closed (module docstring)."""
     points, normals = oriented_samples(mesh, cfg.sample_points, cfg.seed)
     poisson, density = poisson_reconstruction(points, normals, cfg.poisson_depth, cfg.poisson_scale)
     if len(poisson.faces) == 0:
@@ -125,18 +185,33 @@ def fill_holes_with_info(mesh: trimesh.Trimesh, cfg: PostConfig) -> tuple[trimes
     if not watertight_trimmed and cfg.close_holes:
         out, _ = largest_component(close_holes(out))
         closed = True
-    if out.volume < 0:
+    return out, {"samples": len(points), "poisson_vertices": len(poisson.vertices), "poisson_watertight": bool(poisson.is_watertight),
+                 "trimmed_far_vertices": int(far.sum()), "trimmed_low_density_vertices": int(low.sum()),
+                 "components_after_trim": n_comp, "watertight_after_trim": watertight_trimmed, "holes_closed": closed}
+
+
+def fill_holes_with_info(mesh: trimesh.Trimesh, cfg: PostConfig) -> tuple[trimesh.Trimesh, dict]:
+    """:func:`fill_holes` plus a dict (method, vertex counts, components, watertight, volume...)."""
+    if len(mesh.faces) == 0:
+        raise ValueError("the mesh has no faces")
+    diag = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    if not diag > 0:
+        raise ValueError("the mesh is degenerate (zero-size bounding box)")
+    if cfg.fill_method == "fair":
+        out, details = fair_fill(mesh, cfg.fair_rings)
+    elif cfg.fill_method == "poisson":
+        out, details = poisson_fill(mesh, cfg, diag)
+    else:
+        raise ValueError(f"post.fill_method must be 'fair' or 'poisson', not {cfg.fill_method!r}")
+    if out.is_watertight and out.volume < 0:
         out.invert()
     src = mesh.visual.vertex_colors if mesh.visual.kind == "vertex" else np.full((len(mesh.vertices), 4), [180, 180, 180, 255])
     nearest = cKDTree(mesh.vertices).query(out.vertices)[1]
     out = trimesh.Trimesh(out.vertices, out.faces, vertex_colors=np.asarray(src)[nearest], process=False)
-    dist = cKDTree(points).query(out.vertices)[0]
+    dist = cKDTree(mesh.vertices).query(out.vertices)[0]
     info = {
-        "input_vertices": len(mesh.vertices), "input_faces": len(mesh.faces), "input_watertight": bool(mesh.is_watertight),
-        "samples": len(points), "poisson_vertices": len(poisson.vertices), "poisson_watertight": bool(poisson.is_watertight),
-        "trimmed_far_vertices": int(far.sum()), "trimmed_low_density_vertices": int(low.sum()),
-        "components_after_trim": n_comp, "components_kept": 1,
-        "watertight_after_trim": watertight_trimmed, "holes_closed": closed,
+        "method": cfg.fill_method, "input_vertices": len(mesh.vertices), "input_faces": len(mesh.faces),
+        "input_watertight": bool(mesh.is_watertight), **details, "components_kept": len(np.unique(face_components(out))),
         "vertices": len(out.vertices), "faces": len(out.faces), "watertight": bool(out.is_watertight),
         "volume_m3": float(out.volume) if out.is_watertight else None,
         "max_distance_to_input": float(dist.max() / diag), "bbox_diagonal_m": diag,
@@ -145,7 +220,7 @@ def fill_holes_with_info(mesh: trimesh.Trimesh, cfg: PostConfig) -> tuple[trimes
 
 
 def fill_holes(mesh: trimesh.Trimesh, cfg: PostConfig) -> trimesh.Trimesh:
-    """Watertight object mesh by trimmed screened Poisson reconstruction of ``mesh`` (see the module docstring).
+    """Watertight object mesh: the holes of ``mesh`` filled by ``cfg.fill_method`` (see the module docstring).
 
     ``mesh``: (V, 3) vertices, (F, 3) faces, optional vertex colours; returns a new mesh with vertex colours, in the
     same frame and units. Raises ValueError when the mesh has no faces or trimming removes everything.

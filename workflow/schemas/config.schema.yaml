@@ -132,6 +132,8 @@ properties:
     additionalProperties: false
     properties:
       min_component_fraction: {type: number, minimum: 0, maximum: 1}
+      fill_method: {enum: [fair, poisson]}
+      fair_rings: {type: integer, minimum: 0}
       sample_points: {type: integer, minimum: 100}
       poisson_depth: {type: integer, minimum: 4, maximum: 12}
       poisson_scale: {type: number, minimum: 1}
