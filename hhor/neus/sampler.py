@@ -153,7 +153,7 @@ class GuidedRaySampler:
     drawn anywhere they rarely pass through the narrow gaps between fingers and object, which then fill up.
     π of the background is then the pool's share of the eligible pixels, so the π/q-weighted losses estimate
     their mean under uniform sampling of the pool and the foreground. (Giving the pool's rays the whole
-    background's π instead, i.e. weighting the band about 2× on orange, gave 0.15 % more canonical Chamfer on the
+    background's π instead, i.e. weighting the band about 2× on orange, gave 0.14 % more canonical Chamfer on the
     filled object and 1.1 dB less held-out object PSNR, mean of 4 objects at the default profile: README.)
 
     Args:

@@ -30,7 +30,7 @@ Why ``fair`` is the default: Poisson's fills bulge where the hand covered the ob
 meshes (GT cameras; orange, bottle, cat, David; README) 26–29 % of the Poisson surface was new and lay 3–6 % of
 the diagonal from the GT, and the filled object was farther from the GT than the split part on 5 of 8 meshes.
 The faired fill (``fair_rings: 2``) gave the lower canonical Chamfer on 7 of those 8 meshes (mean 1.73 → 1.42 %)
-and on 13 of the 14 quick-profile ``vanilla`` meshes of table1 (mean 5.3 → 3.8 %).
+and on 25 of the 28 quick-profile meshes of table1 (means 5.3 → 3.8 % ``vanilla``, 5.7 → 4.4 % ``ours``).
 
 Both: the result's ``watertight`` flag (trimesh: every edge shared by exactly two faces, consistently wound) is
 reported; it is False only if closing failed (e.g. a non-manifold boundary) or ``close_holes`` is off (Poisson).
