@@ -340,12 +340,12 @@ def test_s_floor_schedule_bounds_the_sharpness(tmp_path):
     trainer = Trainer(toy_scene(), replace(TINY, iterations=10, s_end=400.0, s_until=0.5), "vanilla", tmp_path)
     for _ in range(6):
         trainer.step()
-    assert float(trainer.model.inv_s()) >= 400.0 - 1e-3  # the floor of the last step's progress (0.5)
+    assert float(trainer.model.inv_s().detach()) >= 400.0 - 1e-3  # the floor of the last step's progress (0.5)
     trainer.save(tmp_path / "checkpoint.pt")
     restored = Trainer(toy_scene(), replace(TINY, iterations=10, s_end=400.0, s_until=0.5), "vanilla", tmp_path)
-    assert float(restored.model.inv_s()) < 100.0  # a fresh trainer starts at s = 20
+    assert float(restored.model.inv_s().detach()) < 100.0  # a fresh trainer starts at s = 20
     restored.load(tmp_path / "checkpoint.pt")
-    assert float(restored.model.inv_s()) == pytest.approx(float(trainer.model.inv_s()), rel=1e-5)  # renders after resume agree
+    assert float(restored.model.inv_s().detach()) == pytest.approx(float(trainer.model.inv_s().detach()), rel=1e-5)  # renders after resume agree
 
 
 def test_holdout_psnr_object_is_over_object_pixels(tmp_path):
