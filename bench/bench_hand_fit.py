@@ -6,7 +6,8 @@
 For every capture ``<root>/<set>/<obj>`` (sets ``own``: the project's hand model, ``webxr``: the shared rigged
 hand) with ``gt/info.json``, frames are extracted (6 fps) and MediaPipe keypoints detected into
 ``<work>/<set>/<obj>/`` (reused when present), then the hand is fitted (rule fit_hand's function) and scored
-against the ground truth. ``--per-frame`` objects are fitted again with ``share_hand_params: false``. ``--gt-noise`` px levels: the
+against the ground truth, twice: the keypoint fit alone (``refine_features: false``) and with the feature bundle
+adjustment of :mod:`hhor.hand.bundle` (the default). ``--per-frame`` objects are fitted again with ``share_hand_params: false``. ``--gt-noise`` px levels: the
 error budget of the fit alone — the ``own`` captures fitted again from the true keypoint projections plus that
 much Gaussian noise (the ``groundtruth`` detector), on the frames where MediaPipe found the hand.
 """
@@ -80,16 +81,19 @@ def main() -> None:
     print("rot/trans: median camera error after similarity alignment, over all frames and over the kept (observed) "
           "frames, the ones NeuS trains on; kp: fit vs GT keypoints; reproj: fit vs detections")
     print(header)
-    results = {}
+    results, fit_only = {}, {}
     for hand_set in ("own", "webxr"):
         for capture in sorted((args.root / hand_set).glob("*/gt/info.json")):
             capture = capture.parent.parent
-            m = run(capture, args.work / hand_set / capture.name, FitConfig())
-            results[(hand_set, capture.name)] = m
-            print(row(f"{hand_set}/{capture.name}", m), flush=True)
-        ms = [m for (s, _), m in results.items() if s == hand_set]
-        if ms:
-            print(row(f"{hand_set}: median over {len(ms)}", median_row(ms)), flush=True)
+            work = args.work / hand_set / capture.name
+            fit_only[(hand_set, capture.name)] = m = run(capture, work, FitConfig(refine_features=False), tag="hand_fit_only")
+            print(row(f"{hand_set}/{capture.name} fit only", m), flush=True)
+            results[(hand_set, capture.name)] = m = run(capture, work, FitConfig())
+            print(row(f"{hand_set}/{capture.name} + features", m), flush=True)
+        for name, table in (("fit only", fit_only), ("+ features", results)):
+            ms = [m for (s, _), m in table.items() if s == hand_set]
+            if ms:
+                print(row(f"{hand_set}: median of {len(ms)}, {name}", median_row(ms)), flush=True)
     print("\nshared vs per-frame hand parameters")
     print(header)
     for obj in args.per_frame:

@@ -53,6 +53,10 @@ fit:
   reject_factor: 1.5        # drop frames with reprojection error > 1.5 x the sequence median, refit (0: off; not in the paper)
   extrapolate_frames: 0     # unobserved end frames continue the observed angular velocity for up to this many frames (0: hold)
   share_hand_params: true   # false: pose and shape per frame (paper appendix)
+  refine_features: true     # bundle-adjust the fitted cameras with SIFT tracks on the foreground (not in the paper)
+  feature_gap: 3            # match each observed frame with the next 3 observed frames
+  feature_upsample: 2.0     # upsample the foreground's box 2x before detecting features (the object is small)
+  feature_anchor_weight: 0.1   # weight of the hand keypoints that anchor the bundle adjustment (gauge and scale)
   focal_px: null            # null: f = focal_factor * min(H, W), principal point at the centre
   focal_factor: 1.2
   sphere_margin: 1.5        # NeuS bounding sphere = 1.5 x the fitted hand's radius about its bbox centre

@@ -92,6 +92,10 @@ class FitConfig:
     extrapolate_frames: int = 0  # unobserved frames before the first / after the last observation continue the nearest
     # observed frames' angular velocity for up to this many frames (then hold); 0: hold the nearest camera
     share_hand_params: bool = True  # false: theta, beta per frame (paper appendix)
+    refine_features: bool = True  # bundle-adjust the fitted cameras with SIFT tracks on the foreground (hhor.hand.bundle)
+    feature_gap: int = 3  # match each observed frame with the next this many observed frames
+    feature_upsample: float = 2.0  # upsampling of the foreground's box before feature detection
+    feature_anchor_weight: float = 0.1  # weight of the hand-keypoint term that anchors the bundle adjustment
     focal_px: float | None = None  # None: f = focal_factor * min(H, W)
     focal_factor: float = 1.2
     sphere_margin: float = 1.5  # NeuS bounding sphere radius = margin * the hand's radius about its bbox centre

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from hhor.config import FitConfig, HandConfig
+from hhor.config import FitConfig, HandConfig, MasksConfig
 from hhor.hand.keypoints import Keypoints
 from hhor.hand.model import NUM_BETAS, NUM_POSE, HandLayer, HandModelData, axis_angle_to_matrix
 
@@ -358,23 +358,52 @@ def _assemble(energy: SequenceEnergy, kp: Keypoints, obs: np.ndarray, K, model, 
     R, T = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
     R[obs], T[obs] = R_obs, T_obs
     R, T = interpolate_cameras(R, T, observed, energy.cfg.extrapolate_frames)
-    keypoints = np.einsum("nij,nkj->nki", R, hand_kp) + T[:, None]
-    joints = np.einsum("nij,nkj->nki", R, hand_j) + T[:, None]
-    uv_hat = keypoints[..., :2] / keypoints[..., 2:3] * np.diag(K)[:2] + K[:2, 2]
-    err = np.linalg.norm(uv_hat - np.nan_to_num(kp.keypoints), axis=-1)
-    use = (kp.confidence > 0) & observed[:, None]
-    reproj = np.where(use.any(1), (err * use).sum(1) / np.maximum(use.sum(1), 1), np.nan)
-    return HandFit(
-        K=K.copy(), pose=pose[0] if shared else pose, betas=betas[0] if shared else betas, R=R, T=T,
-        joints=joints, keypoints=keypoints, keypoints_2d=uv_hat, vertices=mean.vertices[0].numpy(),
-        faces=np.asarray(model.f), observed=observed, reprojection_error=reproj, energy=stages, seconds=seconds,
+    return _posed(
+        HandFit(K=K.copy(), pose=pose[0] if shared else pose, betas=betas[0] if shared else betas, R=R, T=T,
+                joints=hand_j, keypoints=hand_kp, keypoints_2d=np.zeros(hand_kp.shape[:2] + (2,)),
+                vertices=mean.vertices[0].numpy(), faces=np.asarray(model.f), observed=observed,
+                reprojection_error=np.zeros(n), energy=stages, seconds=seconds),
+        kp,
     )  # fmt: skip
+
+
+def _posed(fit: HandFit, kp: Keypoints) -> HandFit:
+    """``fit`` whose ``keypoints``, ``joints`` hold the *canonical* hand (N, 21 / 16, 3), with them moved into the
+    cameras (R, T) and the projections and reprojection errors against the detections ``kp`` recomputed."""
+    fit.keypoints = np.einsum("nij,nkj->nki", fit.R, fit.keypoints) + fit.T[:, None]
+    fit.joints = np.einsum("nij,nkj->nki", fit.R, fit.joints) + fit.T[:, None]
+    fit.keypoints_2d = fit.keypoints[..., :2] / fit.keypoints[..., 2:3] * np.diag(fit.K)[:2] + fit.K[:2, 2]
+    err = np.linalg.norm(fit.keypoints_2d - np.nan_to_num(kp.keypoints), axis=-1)
+    use = (kp.confidence > 0) & fit.observed[:, None]
+    fit.reprojection_error = np.where(use.any(1), (err * use).sum(1) / np.maximum(use.sum(1), 1), np.nan)
+    return fit
+
+
+def canonical(points: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, k, 3) of cameras R (N, 3, 3), T (N, 3) back in the canonical frame."""
+    return np.einsum("nji,nkj->nki", R, points - T[:, None])
+
+
+def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, cfg: FitConfig, masks_cfg) -> tuple[HandFit, dict]:
+    """The fit with its observed cameras refined by :func:`hhor.hand.bundle.refine_cameras` (the unobserved ones
+    interpolated again, keypoints and errors recomputed) and the refinement's summary."""
+    from hhor.hand.bundle import refine_cameras
+
+    start = time.perf_counter()
+    hand_kp, hand_j = canonical(fit.keypoints, fit.R, fit.T), canonical(fit.joints, fit.R, fit.T)
+    R, T, info = refine_cameras(frames, bg, fit.K, fit.R, fit.T, fit.observed, hand_kp, kp.keypoints, kp.confidence, cfg, masks_cfg)
+    R, T = interpolate_cameras(R, T, fit.observed, cfg.extrapolate_frames)
+    fit.R, fit.T, fit.keypoints, fit.joints = R, T, hand_kp, hand_j
+    seconds = time.perf_counter() - start
+    fit.seconds += seconds
+    return _posed(fit, kp), {**info, "seconds": seconds}
 
 
 # ------------------------------------------------------------------------------------------------------ the stage
 def fit_hand(
     keypoints_path: str | Path, frames_dir: str | Path, out_dir: str | Path, cfg: FitConfig = FitConfig(),
     hand_cfg: HandConfig = HandConfig(), capture_dir: str | Path | None = None, min_detected_fraction: float = 0.5,
+    masks_cfg: MasksConfig = MasksConfig(),
 ) -> dict:  # fmt: skip
     """Rule ``fit_hand``: fit, write the files of :mod:`hhor.hand.export` and ``metrics.json``; returns the metrics.
 
@@ -390,7 +419,7 @@ def fit_hand(
     from hhor.hand.keypoints import require_hand
     from hhor.hand.model import load_hand_model
 
-    frames, _, meta = load_frames(frames_dir)
+    frames, bg, meta = load_frames(frames_dir)
     kp = Keypoints.load(keypoints_path)
     n, h, w = frames.shape[:3]
     if len(kp.detected) != n:
@@ -404,6 +433,9 @@ def fit_hand(
     if cfg.focal_px is not None:
         K[0, 0] = K[1, 1] = cfg.focal_px
     fit = fit_sequence(kp, load_hand_model(hand_cfg.model_path, hand_cfg.side), K, cfg)
+    features = None
+    if cfg.refine_features:
+        fit, features = refine_fit(fit, kp, frames, bg, cfg, masks_cfg)
     write_fit(out_dir, fit, frames, cfg.sphere_margin)
     metrics = {
         "frames": n,
@@ -413,6 +445,7 @@ def fit_hand(
         "fit_seconds": fit.seconds,
         "share_hand_params": cfg.share_hand_params,
         "energy": fit.energy,
+        "feature_refinement": features,
     }
     if has_ground_truth(capture_dir):
         gt = at_frames(load_ground_truth(capture_dir), meta["source_indices"], str(capture_dir))

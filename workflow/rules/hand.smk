@@ -38,6 +38,7 @@ rule fit_hand:
         fit=params_of("fit"),
         keypoints=params_of("keypoints"),
         hand=params_of("hand"),
+        masks=params_of("masks"),
     log:
         "logs/fit_hand/{obj}.log",
     benchmark:
@@ -59,6 +60,7 @@ use rule fit_hand as fit_hand_per_frame with:
         fit=lambda wc: {**object_config(wc.obj, "fit"), "share_hand_params": False},
         keypoints=params_of("keypoints"),
         hand=params_of("hand"),
+        masks=params_of("masks"),
     log:
         "logs/fit_hand_per_frame/{obj}.log",
     benchmark:

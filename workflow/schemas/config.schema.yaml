@@ -64,6 +64,10 @@ properties:
       reject_factor: {type: number, minimum: 0}
       extrapolate_frames: {type: integer, minimum: 0}
       share_hand_params: {type: boolean}
+      refine_features: {type: boolean}
+      feature_gap: {type: integer, minimum: 1}
+      feature_upsample: {type: number, exclusiveMinimum: 0}
+      feature_anchor_weight: {type: number, exclusiveMinimum: 0}
       focal_px: {type: ["number", "null"], exclusiveMinimum: 0}
       focal_factor: {type: number, exclusiveMinimum: 0}
       sphere_margin: {type: number, exclusiveMinimum: 0}

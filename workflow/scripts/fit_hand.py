@@ -6,7 +6,7 @@ sys.stderr = open(snakemake.log[0], "w")
 
 import torch
 
-from hhor.config import FitConfig, HandConfig, KeypointsConfig, section
+from hhor.config import FitConfig, HandConfig, KeypointsConfig, MasksConfig, section
 from hhor.hand.fit import fit_hand
 
 torch.set_num_threads(snakemake.threads)
@@ -18,4 +18,5 @@ fit_hand(
     section(HandConfig, snakemake.params.hand, "hand"),
     snakemake.params.capture_dir,
     section(KeypointsConfig, snakemake.params.keypoints, "keypoints").min_detected_fraction,
+    section(MasksConfig, snakemake.params.masks, "masks"),
 )
