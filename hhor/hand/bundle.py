@@ -134,10 +134,8 @@ def triangulate(R: np.ndarray, T: np.ndarray, K: np.ndarray, tracks: Tracks) -> 
     d = np.einsum("nji,nj->ni", R[tracks.frame], rays)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     M = np.eye(3) - d[:, :, None] * d[:, None, :]  # projector orthogonal to each ray
-    A = np.zeros((tracks.count, 3, 3))
-    b = np.zeros((tracks.count, 3))
-    np.add.at(A, tracks.track, M)
-    np.add.at(b, tracks.track, np.einsum("nij,nj->ni", M, centres[tracks.frame]))
+    A = _sum_by(tracks.track, M, tracks.count)
+    b = _sum_by(tracks.track, (M @ centres[tracks.frame][:, :, None])[..., 0], tracks.count)
     return np.linalg.solve(A + 1e-12 * np.eye(3), b[..., None])[..., 0]
 
 
@@ -190,6 +188,13 @@ def _cost(R, T, X, tracks: Tracks, K, scale: float, anchor: Anchor | None) -> fl
     return cost + (anchor.residuals(R, T, K)[4] if anchor is not None else 0.0)
 
 
+def _sum_by(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
+    """(size, ...) sums of ``values`` (n, ...) grouped by ``index`` (n,) in [0, size) (np.add.at, but fast)."""
+    flat = values.reshape(len(values), -1)
+    out = np.stack([np.bincount(index, weights=flat[:, k], minlength=size) for k in range(flat.shape[1])], axis=1)
+    return out.reshape((size,) + values.shape[1:])
+
+
 def _track_pairs(tracks: Tracks) -> tuple[np.ndarray, np.ndarray]:
     """All ordered pairs (a, b) of observations of the same track (a == b included)."""
     order = np.argsort(tracks.track, kind="stable")
@@ -216,28 +221,26 @@ def bundle_adjust(R, T, X, tracks: Tracks, K, scale_px: float, anchor: Anchor | 
         uv, Jc, JX = project_with_jacobians(R[cam], T[cam], X[pt], K)
         e = uv - tracks.uv
         w = 1.0 / (1.0 + (e**2).sum(1) / scale_px**2)
-        Hcc, gc = np.zeros((n, 6, 6)), np.zeros((n, 6))
-        np.add.at(Hcc, cam, w[:, None, None] * np.einsum("nki,nkj->nij", Jc, Jc))
-        np.add.at(gc, cam, w[:, None] * np.einsum("nki,nk->ni", Jc, e))
+        JcT, JXT = Jc.transpose(0, 2, 1), JX.transpose(0, 2, 1)
+        Hcc = _sum_by(cam, w[:, None, None] * (JcT @ Jc), n)
+        gc = _sum_by(cam, w[:, None] * (JcT @ e[:, :, None])[..., 0], n)
         if anchor is not None:
             acam, aJ, ae, aw, _ = anchor.residuals(R, T, K)
-            np.add.at(Hcc, acam, aw[:, None, None] * np.einsum("nki,nkj->nij", aJ, aJ))
-            np.add.at(gc, acam, aw[:, None] * np.einsum("nki,nk->ni", aJ, ae))
-        Hpp, gp = np.zeros((P, 3, 3)), np.zeros((P, 3))
-        np.add.at(Hpp, pt, w[:, None, None] * np.einsum("nki,nkj->nij", JX, JX))
-        np.add.at(gp, pt, w[:, None] * np.einsum("nki,nk->ni", JX, e))
-        Hcp = w[:, None, None] * np.einsum("nki,nkj->nij", Jc, JX)  # (obs, 6, 3)
+            aJT = aJ.transpose(0, 2, 1)
+            Hcc += _sum_by(acam, aw[:, None, None] * (aJT @ aJ), n)
+            gc += _sum_by(acam, aw[:, None] * (aJT @ ae[:, :, None])[..., 0], n)
+        Hpp = _sum_by(pt, w[:, None, None] * (JXT @ JX), P)
+        gp = _sum_by(pt, w[:, None] * (JXT @ e[:, :, None])[..., 0], P)
+        Hcp = w[:, None, None] * (JcT @ JX)  # (obs, 6, 3)
         improved = False
         while lam < 1e10:
             Hpp_inv = np.linalg.inv(Hpp + lam * np.einsum("pii->pi", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3))
-            S = np.zeros((n, n, 6, 6))
-            S[np.arange(n), np.arange(n)] = Hcc + (lam * np.einsum("nii->ni", Hcc) + 1e-9)[:, :, None] * np.eye(6)
-            np.add.at(S, (cam[pa], cam[pb]), -np.einsum("nij,njk,nlk->nil", Hcp[pa], Hpp_inv[pt[pa]], Hcp[pb]))
-            rhs = -gc.copy()
-            np.add.at(rhs, cam, np.einsum("nij,nj->ni", Hcp, np.einsum("pij,pj->pi", Hpp_inv, gp)[pt]))
+            HcpW = Hcp @ Hpp_inv[pt]  # (obs, 6, 3): H_cp H_pp⁻¹ per observation
+            S = -_sum_by(cam[pa] * n + cam[pb], HcpW[pa] @ Hcp[pb].transpose(0, 2, 1), n * n).reshape(n, n, 6, 6)
+            S[np.arange(n), np.arange(n)] += Hcc + (lam * np.einsum("nii->ni", Hcc) + 1e-9)[:, :, None] * np.eye(6)
+            rhs = _sum_by(cam, (HcpW @ gp[pt][:, :, None])[..., 0], n) - gc
             dc = np.linalg.solve(S.transpose(0, 2, 1, 3).reshape(6 * n, 6 * n), rhs.ravel()).reshape(n, 6)
-            bp = -gp.copy()
-            np.add.at(bp, pt, -np.einsum("nji,nj->ni", Hcp, dc[cam]))
+            bp = -gp - _sum_by(pt, (Hcp.transpose(0, 2, 1) @ dc[cam][:, :, None])[..., 0], P)
             R_new = Rotation.from_rotvec(dc[:, :3]).as_matrix() @ R
             T_new, X_new = T + dc[:, 3:], X + np.einsum("pij,pj->pi", Hpp_inv, bp)
             cost_new = _cost(R_new, T_new, X_new, tracks, K, scale_px, anchor)

@@ -28,6 +28,10 @@ runs once more. Last, frames whose mean reprojection error exceeds ``reject_fact
 (detections garbled as a whole, typically palm-facing frames where the object hides the palm) are dropped,
 their cameras interpolated as for missed frames, and stage 2 runs a third time on the rest (not in the paper).
 ``w_temporal`` is not the paper's 1e-4 (see :class:`hhor.config.FitConfig`).
+
+With ``refine_features`` (the default; not in the paper) the stage then bundle-adjusts the observed cameras with
+feature tracks on the foreground, anchored by the fitted hand's keypoints (:func:`refine_fit`,
+:mod:`hhor.hand.bundle`), and interpolates the unobserved ones again.
 """
 
 from __future__ import annotations
