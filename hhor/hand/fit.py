@@ -388,7 +388,7 @@ def canonical(points: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.einsum("nji,nkj->nki", R, points - T[:, None])
 
 
-def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, cfg: FitConfig, masks_cfg) -> tuple[HandFit, dict]:
+def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, cfg: FitConfig, masks_cfg: MasksConfig) -> tuple[HandFit, dict]:
     """The fit with its observed cameras refined by :func:`hhor.hand.bundle.refine_cameras` (the unobserved ones
     interpolated again, keypoints and errors recomputed) and the refinement's summary."""
     from hhor.hand.bundle import refine_cameras
