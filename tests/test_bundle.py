@@ -65,9 +65,11 @@ def test_chain_tracks_unions_matches_and_drops_conflicts():
     lengths = sorted(np.bincount(tracks.track).tolist())
     assert lengths == [2, 3]
     assert [4.0, 4.0] in tracks.uv.tolist() and [5.0, 5.0] not in tracks.uv.tolist()
-    # a match b-e joins the tracks into one seen twice in frames 0 and 1: dropped
-    matches[(0, 2)] = np.array([[1, 0]])
-    assert chain_tracks([2, 2, 2], matches, uvs).count == 0
+    # a match b-e would join the tracks into one seen twice in frames 0 and 1: it is skipped
+    matches[(0, 2)] = np.array([[1, 0], [1, 1]])  # ... and b-f extends b-d instead
+    tracks = chain_tracks([2, 2, 2], matches, uvs)
+    assert tracks.count == 2 and sorted(np.bincount(tracks.track).tolist()) == [3, 3]
+    assert all(len(np.unique(tracks.frame[tracks.track == k])) == 3 for k in range(2))
 
 
 def test_bundle_adjust_recovers_perturbed_cameras():

@@ -9,8 +9,8 @@ front of the static camera, so image features on the foreground constrain the re
    against the background photo), on the foreground's bounding box upsampled ``feature_upsample`` times (the
    object is small in the frame);
 2. matches each observed frame with the next ``feature_gap`` observed frames (Lowe's ratio test), keeps the matches
-   consistent with an essential matrix (RANSAC, :data:`RANSAC_PX`) and chains them into tracks (a track seen twice
-   in one frame is dropped);
+   consistent with an essential matrix (RANSAC, :data:`RANSAC_PX`) and chains them into tracks, nearest frames
+   first (a match that would put two features of one frame into a track is skipped);
 3. triangulates each track from the hand-fit cameras (least-squares intersection of its rays);
 4. refines cameras and points jointly by Levenberg–Marquardt on the Schur complement (:func:`bundle_adjust`):
 
@@ -18,8 +18,8 @@ front of the static camera, so image features on the foreground constrain the re
 
    with the Cauchy scale s_f annealed through :data:`FEATURE_SCALES_PX`, ``J`` the fitted hand's canonical
    keypoints (fixed), ``u_tk``, ``c_tk`` their detections and confidences, s_h = ``robust_scale_px`` and
-   w = ``feature_anchor_weight``. The hand term fixes the gauge (the hand's frame and size); the features fix the
-   relative motion.
+   w = ``feature_anchor_weight`` × :data:`ANCHOR_BOOST` (relaxed along with s_f). The hand term fixes the gauge
+   (the hand's frame and size); the features fix the relative motion.
 
 Measured on the rendered captures (``bench/bench_hand_fit.py``): see the README. Features cannot tell the
 cameras apart on their own: on a small, far object (a 7 cm orange at 46 cm) two views carry the bas-relief
@@ -41,7 +41,10 @@ RANSAC_PX = 1.5  # essential-matrix inlier threshold of a match
 RATIO = 0.8  # Lowe's ratio test
 MIN_MATCHES = 8  # frame pairs with fewer verified matches add none
 MIN_TRACKS = 30  # fewer tracks in all: the refinement is skipped
-FEATURE_SCALES_PX = (8.0, 3.0, 1.5)  # Cauchy scale s_f of the feature residual, one LM run each
+FEATURE_SCALES_PX = (8.0, 3.0, 1.5)  # Cauchy scale s_f of the feature residual, one LM run each ...
+ANCHOR_BOOST = (10.0, 3.0, 1.0)  # ... with the hand term this many times feature_anchor_weight: the features settle
+# near the hand's cameras before the anchor relaxes (own captures, median over 8: 6.6° against 6.5° without, but
+# mean 7.4° against 8.1° and no capture worse than the fit alone; bottle 13.1° -> 7.3°)
 LM_ITERATIONS = 100  # per scale
 
 
@@ -99,10 +102,13 @@ def verified_matches(uv_a, des_a, uv_b, des_b, K: np.ndarray) -> np.ndarray:
 
 def chain_tracks(counts: list[int], matches: dict[tuple[int, int], np.ndarray], uvs: list[np.ndarray]) -> Tracks:
     """Union the pairwise matches into tracks. ``counts[f]`` features in frame f; ``matches[(f, g)]`` (m, 2) index
-    pairs between frames f and g; ``uvs[f]`` (counts[f], 2). Tracks seen twice in one frame, or in one frame
-    only, are dropped."""
+    pairs between frames f and g, merged in order of the frame gap ``g − f`` (nearest first); ``uvs[f]``
+    (counts[f], 2). A match that would put two features of one frame into a track is skipped; tracks seen in one
+    frame only are dropped."""
     offset = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    frame = np.repeat(np.arange(len(counts)), counts)
     parent = np.arange(offset[-1])
+    frames_of = {}  # root -> set of frames of its track (absent: the single feature's own frame)
 
     def root(a: int) -> int:
         while parent[a] != a:
@@ -110,19 +116,20 @@ def chain_tracks(counts: list[int], matches: dict[tuple[int, int], np.ndarray], 
             a = parent[a]
         return a
 
-    for (f, g), pairs in matches.items():
-        for a, b in pairs:
+    for (f, g) in sorted(matches, key=lambda fg: (fg[1] - fg[0], fg)):
+        for a, b in matches[(f, g)]:
             ra, rb = root(offset[f] + a), root(offset[g] + b)
-            if ra != rb:
-                parent[ra] = rb
+            if ra == rb:
+                continue
+            fa, fb = frames_of.get(ra, {int(frame[ra])}), frames_of.get(rb, {int(frame[rb])})
+            if fa & fb:
+                continue
+            parent[ra] = rb
+            frames_of[rb] = fa | fb
+            frames_of.pop(ra, None)
     roots = np.array([root(a) for a in range(offset[-1])], int)
-    frame = np.repeat(np.arange(len(counts)), counts)
     _, track = np.unique(roots, return_inverse=True)
-    n_tracks = int(track.max()) + 1 if len(track) else 0
-    length = np.bincount(track, minlength=n_tracks)
-    distinct = np.bincount(np.unique(track * len(counts) + frame) // len(counts), minlength=n_tracks)
-    good = (length >= 2) & (distinct == length)
-    keep = good[track]
+    keep = np.bincount(track)[track] >= 2
     uv = np.concatenate(uvs)[keep] if len(uvs) else np.zeros((0, 2))
     return Tracks(frame[keep], np.unique(track[keep], return_inverse=True)[1], uv)
 
@@ -285,7 +292,8 @@ def refine_cameras(
     X = triangulate(Ro, To, K, tracks)
     anchor = Anchor(hand_points[ids], np.nan_to_num(detections[ids]), np.nan_to_num(confidence[ids]) * np.isfinite(detections[ids]).all(-1),
                     cfg.robust_scale_px, cfg.feature_anchor_weight)  # fmt: skip
-    for scale in FEATURE_SCALES_PX:
+    for scale, boost in zip(FEATURE_SCALES_PX, ANCHOR_BOOST):
+        anchor.weight = cfg.feature_anchor_weight * boost
         Ro, To, X, cost = bundle_adjust(Ro, To, X, tracks, K, scale, anchor)
     residual = np.linalg.norm(project_with_jacobians(Ro[tracks.frame], To[tracks.frame], X[tracks.track], K)[0] - tracks.uv, axis=1)
     R_out, T_out = R.copy(), T.copy()
