@@ -6,11 +6,11 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from hhor.camera import default_intrinsics, project
-from hhor.config import FitConfig, KeypointsConfig, load_config, stage_config
+from hhor.config import FitConfig, KeypointsConfig, MasksConfig, load_config, stage_config
 from hhor.eval.geometry import kabsch_umeyama
 from hhor.eval.hand import camera_errors, hand_metrics
 from hhor.hand.export import bounding_sphere, neus_cameras
-from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, run_lbfgs
+from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, refine_fit, run_lbfgs
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
 from hhor.hand.model import HandLayer, load_hand_model
 
@@ -148,6 +148,21 @@ def test_unobserved_frames_are_interpolated(model, truth):
     fit = fit_sequence(_keypoints(truth["uv"], observed), model, K, FitConfig(iterations_all=60))
     assert fit.observed.tolist() == observed.tolist() and np.isnan(fit.reprojection_error[~observed]).all()
     assert np.isfinite(fit.R).all() and _rotation_error_deg(fit.R[4:6], truth["R"][4:6]).max() < 5
+
+
+def test_refinement_without_features_keeps_the_fit(model, truth):
+    """refine_fit moves the hand back to the canonical frame and out again: with no feature track (frames equal
+    to the background) the cameras, keypoints, projections and errors must come back unchanged."""
+    observed = np.ones(N, bool)
+    observed[[3, 4]] = False
+    kp = _keypoints(truth["uv"] + 0.5, observed)
+    fit = fit_sequence(kp, model, K, FitConfig(iterations_all=30))
+    before = {k: np.copy(getattr(fit, k)) for k in ("R", "T", "keypoints", "joints", "keypoints_2d", "reprojection_error")}
+    bg = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    refined, info = refine_fit(fit, kp, np.repeat(bg[None], N, 0), bg, FitConfig(), MasksConfig())
+    assert not info["applied"]
+    for k, v in before.items():
+        assert np.allclose(getattr(refined, k), v, atol=1e-9, equal_nan=True), k
 
 
 def test_end_frames_extrapolated_at_constant_rate():
