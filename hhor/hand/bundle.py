@@ -44,7 +44,8 @@ MIN_TRACKS = 30  # fewer tracks in all: the refinement is skipped
 FEATURE_SCALES_PX = (8.0, 3.0, 1.5)  # Cauchy scale s_f of the feature residual, one LM run each ...
 ANCHOR_BOOST = (10.0, 3.0, 1.0)  # ... with the hand term this many times feature_anchor_weight: the features settle
 # near the hand's cameras before the anchor relaxes (own captures, median over 8: 6.6° against 6.5° without, but
-# mean 7.4° against 8.1° and no capture worse than the fit alone; bottle 13.1° -> 7.3°)
+# mean 7.4° against 8.1° and no capture worse than the fit alone; bottle 13.1° -> 7.3°; webxr captures: mean 8.0°
+# against 8.4°, webxr cat 8.5° against 8.4° for the fit alone)
 LM_ITERATIONS = 100  # per scale
 
 
@@ -290,10 +291,9 @@ def refine_cameras(
         return R, T, {**info, "applied": False, "reason": f"only {tracks.count} feature tracks (need {MIN_TRACKS})"}
     Ro, To = R[ids].copy(), T[ids].copy()
     X = triangulate(Ro, To, K, tracks)
-    anchor = Anchor(hand_points[ids], np.nan_to_num(detections[ids]), np.nan_to_num(confidence[ids]) * np.isfinite(detections[ids]).all(-1),
-                    cfg.robust_scale_px, cfg.feature_anchor_weight)  # fmt: skip
+    conf = np.nan_to_num(confidence[ids]) * np.isfinite(detections[ids]).all(-1)
     for scale, boost in zip(FEATURE_SCALES_PX, ANCHOR_BOOST):
-        anchor.weight = cfg.feature_anchor_weight * boost
+        anchor = Anchor(hand_points[ids], np.nan_to_num(detections[ids]), conf, cfg.robust_scale_px, cfg.feature_anchor_weight * boost)
         Ro, To, X, cost = bundle_adjust(Ro, To, X, tracks, K, scale, anchor)
     residual = np.linalg.norm(project_with_jacobians(Ro[tracks.frame], To[tracks.frame], X[tracks.track], K)[0] - tracks.uv, axis=1)
     R_out, T_out = R.copy(), T.copy()

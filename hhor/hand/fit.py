@@ -36,6 +36,7 @@ feature tracks on the foreground, anchored by the fitted hand's keypoints (:func
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import time
@@ -362,25 +363,24 @@ def _assemble(energy: SequenceEnergy, kp: Keypoints, obs: np.ndarray, K, model, 
     R, T = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
     R[obs], T[obs] = R_obs, T_obs
     R, T = interpolate_cameras(R, T, observed, energy.cfg.extrapolate_frames)
-    return _posed(
-        HandFit(K=K.copy(), pose=pose[0] if shared else pose, betas=betas[0] if shared else betas, R=R, T=T,
-                joints=hand_j, keypoints=hand_kp, keypoints_2d=np.zeros(hand_kp.shape[:2] + (2,)),
-                vertices=mean.vertices[0].numpy(), faces=np.asarray(model.f), observed=observed,
-                reprojection_error=np.zeros(n), energy=stages, seconds=seconds),
-        kp,
+    return HandFit(
+        K=K.copy(), pose=pose[0] if shared else pose, betas=betas[0] if shared else betas, R=R, T=T,
+        vertices=mean.vertices[0].numpy(), faces=np.asarray(model.f), observed=observed, energy=stages,
+        seconds=seconds, **posed_hand(R, T, K, hand_kp, hand_j, kp, observed),
     )  # fmt: skip
 
 
-def _posed(fit: HandFit, kp: Keypoints) -> HandFit:
-    """``fit`` whose ``keypoints``, ``joints`` hold the *canonical* hand (N, 21 / 16, 3), with them moved into the
-    cameras (R, T) and the projections and reprojection errors against the detections ``kp`` recomputed."""
-    fit.keypoints = np.einsum("nij,nkj->nki", fit.R, fit.keypoints) + fit.T[:, None]
-    fit.joints = np.einsum("nij,nkj->nki", fit.R, fit.joints) + fit.T[:, None]
-    fit.keypoints_2d = fit.keypoints[..., :2] / fit.keypoints[..., 2:3] * np.diag(fit.K)[:2] + fit.K[:2, 2]
-    err = np.linalg.norm(fit.keypoints_2d - np.nan_to_num(kp.keypoints), axis=-1)
-    use = (kp.confidence > 0) & fit.observed[:, None]
-    fit.reprojection_error = np.where(use.any(1), (err * use).sum(1) / np.maximum(use.sum(1), 1), np.nan)
-    return fit
+def posed_hand(R, T, K, hand_kp, hand_j, kp: Keypoints, observed) -> dict[str, np.ndarray]:
+    """HandFit's ``keypoints`` (N, 21, 3), ``joints`` (N, 16, 3) in the cameras R (N, 3, 3), T (N, 3) of the
+    canonical hand ``hand_kp``, ``hand_j`` (N, 21 / 16, 3); their projections ``keypoints_2d`` (N, 21, 2) with K;
+    ``reprojection_error`` (N,) against the detections ``kp`` over the ``observed`` (N,) frames (NaN elsewhere)."""
+    keypoints = np.einsum("nij,nkj->nki", R, hand_kp) + T[:, None]
+    joints = np.einsum("nij,nkj->nki", R, hand_j) + T[:, None]
+    uv_hat = keypoints[..., :2] / keypoints[..., 2:3] * np.diag(K)[:2] + K[:2, 2]
+    err = np.linalg.norm(uv_hat - np.nan_to_num(kp.keypoints), axis=-1)
+    use = (kp.confidence > 0) & observed[:, None]
+    reproj = np.where(use.any(1), (err * use).sum(1) / np.maximum(use.sum(1), 1), np.nan)
+    return {"keypoints": keypoints, "joints": joints, "keypoints_2d": uv_hat, "reprojection_error": reproj}
 
 
 def canonical(points: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -397,10 +397,10 @@ def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, 
     hand_kp, hand_j = canonical(fit.keypoints, fit.R, fit.T), canonical(fit.joints, fit.R, fit.T)
     R, T, info = refine_cameras(frames, bg, fit.K, fit.R, fit.T, fit.observed, hand_kp, kp.keypoints, kp.confidence, cfg, masks_cfg)
     R, T = interpolate_cameras(R, T, fit.observed, cfg.extrapolate_frames)
-    fit.R, fit.T, fit.keypoints, fit.joints = R, T, hand_kp, hand_j
     seconds = time.perf_counter() - start
-    fit.seconds += seconds
-    return _posed(fit, kp), {**info, "seconds": seconds}
+    refined = dataclasses.replace(fit, R=R, T=T, seconds=fit.seconds + seconds,
+                                  **posed_hand(R, T, fit.K, hand_kp, hand_j, kp, fit.observed))  # fmt: skip
+    return refined, {**info, "seconds": seconds}
 
 
 # ------------------------------------------------------------------------------------------------------ the stage
