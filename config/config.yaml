@@ -74,10 +74,12 @@ masks:
   texture_ncc: 0.6          # textured patches that correlate this well with the background are background
   min_blob: 0.001           # drop components smaller than this fraction of the image
   max_changed_fraction: 0.6 # error if most frames differ from the background photo in more pixels than this
-  skin_bins: 16             # RGB histogram bins per channel of the per-video hand/object colour models
+  colour_bins: 32           # chromaticity bins per axis of the per-video hand/object colour models ...
+  brightness_bins: 4        # ... times this many brightness bins (shading moves a colour along brightness only)
   prior_sigma_px: 3.0       # softness (px) of the rendered-hand prior at its boundary
   palm_prior: 0.5           # cap of the prior where the rendered hand shows its palm side (the object may cover it)
   colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
+  forearm_object_llr: 2.0   # forearm-region foreground with a colour llr below minus this stays object (held in front)
   grabcut_iterations: 2     # GrabCut refinement of the hand/object split (0: off)
   forearm_margin: 1.25      # forearm proxy radius / wrist radius
   forearm_length_m: 0.35

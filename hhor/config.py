@@ -165,10 +165,12 @@ class MasksConfig:
     texture_ncc: float = 0.6  # a textured patch that correlates this well with the background is background
     min_blob: float = 0.001  # connected components smaller than this fraction of the image are dropped
     max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match
-    skin_bins: int = 16  # colour histogram bins per RGB channel of the per-video hand/object colour models
+    colour_bins: int = 32  # chromaticity bins per axis of the per-video hand/object colour models ...
+    brightness_bins: int = 4  # ... times this many brightness bins (hhor.masks.colour)
     prior_sigma_px: float = 3.0  # softness of the rendered-hand prior at its boundary
     palm_prior: float = 0.5  # cap of the prior where the rendered hand shows its palm side (the object may cover it)
     colour_weight: float = 1.0  # weight of the colour log-likelihood ratio against the prior
+    forearm_object_llr: float = 2.0  # forearm-region foreground with colour llr below minus this stays object
     grabcut_iterations: int = 2  # GrabCut refinement of the hand/object split (0: off)
     forearm_margin: float = 1.25  # forearm proxy radius / wrist radius
     forearm_length_m: float = 0.35

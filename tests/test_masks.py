@@ -18,8 +18,9 @@ from hhor.hand.model import load_hand_model
 from hhor.masks.foreground import BackgroundModel, check_background, foreground_mask
 from hhor.masks.io import ground_truth_hand, load_labels, make_masks
 from hhor.masks.rasterize import rasterize_mesh
-from hhor.masks.semantic import _grabcut
-from hhor.masks.wrist import forearm_region, wrist_edge_vertices, wrist_plane
+from hhor.masks.colour import ColourModel
+from hhor.masks.semantic import BACKGROUND, HAND, OBJECT, _grabcut, make_semantic_maps
+from hhor.masks.wrist import forearm_region, hand_side_faces, wrist_edge_vertices, wrist_plane
 
 from test_config import ROOT
 
@@ -200,3 +201,41 @@ def test_groundtruth_source_copies_the_rendered_labels(tiny):
     assert all(v == 1.0 for v in observed.values())
     with pytest.raises(ValueError, match="needs the hand fit"):
         make_masks(tiny / "frames", tiny / "masks_x", capture_dir=tiny / "capture")
+
+
+def test_colour_model_scores_shaded_skin_like_lit_skin():
+    """Chromaticity cells: a colour at 55 % brightness (the hand's shaded side) scores like its lit self."""
+    rng = np.random.default_rng(4)
+    noisy = lambda rgb, n: np.clip(np.array(rgb) + rng.normal(0, 5, (n, 3)), 0, 255).astype(np.uint8)  # noqa: E731
+    skin, green, white = [205, 150, 120], [90, 160, 80], [225, 225, 220]
+    model = ColourModel(noisy(skin, 4000), np.concatenate([noisy(green, 2000), noisy(white, 2000)]))
+    shade = lambda rgb: (0.55 * np.array(rgb)).round().astype(np.uint8)  # noqa: E731
+    assert model.llr(np.array([skin, shade(skin)], np.uint8)).min() > 2
+    assert model.llr(np.array([green, shade(green), white, shade(white)], np.uint8)).max() < -2
+    with pytest.raises(ValueError, match="colour_bins"):
+        ColourModel(noisy(skin, 10), noisy(green, 10), chroma_bins=1)
+
+
+def test_object_in_front_of_the_forearm_stays_object(hand):
+    """The forearm region is cut, but foreground of a clear object colour there, touching the rest, is object."""
+    model, R, T = hand
+    K = default_intrinsics(W, H)
+    ids = wrist_edge_vertices(model)
+    plane = wrist_plane(model.v_template, ids)
+    prior = rasterize_mesh(model.v_template @ R.T + T, hand_side_faces(model.v_template, model.f, plane), K, H, W)[0]
+    arm = forearm_region(plane, R, T, K, H, W, MasksConfig()) & ~prior
+    rng = np.random.default_rng(5)
+    bg = _scene()
+    frame = bg.copy()
+    frame[prior | arm] = [205, 150, 120]
+    yy, xx = np.mgrid[:H, :W]
+    wrist = project(plane.centre @ R.T + T, K)
+    disk = np.hypot(xx + 0.5 - wrist[0], yy + 0.5 - wrist[1]) < 24  # over the wrist: hand, forearm region and beside
+    frame[disk] = [60, 110, 200]
+    frames = np.clip(np.stack([frame] * 3) + rng.normal(0, 3, (3, H, W, 3)), 0, 255).astype(np.uint8)
+    n = len(frames)
+    maps = make_semantic_maps(frames, bg, K, np.stack([R] * n), np.stack([T] * n), model.v_template, model.f, ids)
+    assert (disk & arm).sum() > 50 and (arm & ~disk).sum() > 200
+    assert np.mean(maps.labels[:, disk & arm] == OBJECT) > 0.9
+    assert np.mean(maps.labels[:, arm & ~disk] == BACKGROUND) > 0.9
+    assert np.mean(maps.labels[:, prior & ~disk][maps.foreground[:, prior & ~disk]] == HAND) > 0.9

@@ -1,7 +1,10 @@
-"""Per-video colour model separating the hand from the object: two smoothed RGB histograms.
+"""Per-video colour model separating the hand from the object: two smoothed chromaticity-brightness histograms.
 
-``llr(c) = log p(c | hand) - log p(c | other)`` with ``p`` a ``bins``³ histogram of the training pixels,
-Gaussian-smoothed by one bin and floored, so a colour seen on neither side scores 0.
+A colour (R, G, B) is binned by its chromaticity ``(R, G) / (R + G + B)`` into ``chroma_bins`` cells per axis and
+by its brightness ``R + G + B`` into ``brightness_bins`` cells. Shading scales all three channels alike, so it
+moves a colour along the brightness axis only: the hand's shaded side falls into the cells of its lit side (with
+RGB cells it did not, and the object took it). ``llr(c) = log p(c | hand) − log p(c | other)``, with ``p`` each
+histogram Gaussian-smoothed by one cell and floored, so a colour seen on neither side scores about 0.
 """
 
 from __future__ import annotations
@@ -11,25 +14,29 @@ from scipy import ndimage as ndi
 
 
 class ColourModel:
-    """Log-likelihood ratio of hand versus other colours, learnt from (n, 3) uint8 samples of each."""
+    """Log-likelihood ratio of hand versus other colours, learnt from (n, 3) uint8 RGB samples of each."""
 
-    def __init__(self, hand: np.ndarray, other: np.ndarray, bins: int = 16):
-        if 256 % bins:
-            raise ValueError(f"masks.skin_bins must divide 256, got {bins}")
-        self.shift = int(np.log2(256 // bins))
-        self.bins = bins
-        p_hand, p_other = self._density(hand), self._density(other)
-        self.table = (np.log(p_hand) - np.log(p_other)).astype(np.float32)
+    def __init__(self, hand: np.ndarray, other: np.ndarray, chroma_bins: int = 32, brightness_bins: int = 4):
+        if chroma_bins < 2 or brightness_bins < 1:
+            raise ValueError(f"masks.colour_bins must be ≥ 2 and masks.brightness_bins ≥ 1, got {chroma_bins}, {brightness_bins}")
+        self.shape = (chroma_bins, chroma_bins, brightness_bins)
+        self.table = (np.log(self._density(hand)) - np.log(self._density(other))).astype(np.float32)
 
     def _index(self, rgb: np.ndarray) -> np.ndarray:
-        q = rgb.astype(np.int32) >> self.shift
-        return (q[..., 0] * self.bins + q[..., 1]) * self.bins + q[..., 2]
+        """Flat histogram cell (...,) of uint8 colours (..., 3)."""
+        x = rgb.astype(np.float32)
+        total = x.sum(-1) + 1.0  # + 1: black has a chromaticity too (grey)
+        c, _, b = self.shape
+        r = np.minimum((x[..., 0] / total * c).astype(np.int32), c - 1)
+        g = np.minimum((x[..., 1] / total * c).astype(np.int32), c - 1)
+        v = np.minimum((total / 766.0 * b).astype(np.int32), b - 1)
+        return (r * c + g) * b + v
 
     def _density(self, samples: np.ndarray) -> np.ndarray:
-        counts = np.bincount(self._index(samples.reshape(-1, 3)), minlength=self.bins**3).reshape((self.bins,) * 3)
+        size = int(np.prod(self.shape))
+        counts = np.bincount(self._index(samples.reshape(-1, 3)), minlength=size).reshape(self.shape)
         hist = ndi.gaussian_filter(counts.astype(np.float64), 1.0, mode="constant")
-        floor = 1.0 / self.bins**3
-        return (hist + floor * max(len(samples), 1) * 1e-3) / max(hist.sum(), 1.0)
+        return (hist + max(len(samples), 1) * 1e-3 / size) / max(hist.sum(), 1.0)
 
     def llr(self, rgb: np.ndarray) -> np.ndarray:
         """Log-likelihood ratio (...,) of uint8 colours (..., 3): > 0 looks like the hand."""

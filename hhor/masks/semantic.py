@@ -6,15 +6,16 @@ prior, the forearm frustum into a forearm region, and the foreground is taken fr
 less the forearm, only the components touching the prior are kept (the object touches the hand; apart from it
 are shadows). The rasteriser also tells which covered pixels see the hand's palm side (faces whose outward
 normal has +z in the hand-canonical frame): there the object, held against the palm, often covers the hand,
-so the prior is capped at ``palm_prior`` and the colour decides. A per-video colour
-model (:mod:`hhor.masks.colour`) learnt from confidently-hand pixels (foreground inside the eroded prior, less
-the colours rarer there than outside: the object covering the hand) against confidently-other ones (foreground
-well outside the dilated prior) then decides each foreground pixel by
-``clip(d / prior_sigma_px, ±2) + colour_weight * llr > 0`` with ``d`` the signed distance (px) to the prior's
-boundary (positive inside): the colour overrides the prior where the object covers the hand and where the
-prior is off by a few pixels. Optionally (``grabcut_iterations`` > 0) GrabCut on the foreground's bounding box
-refines that hand/object split, with the pixels of ``|score| > 2.5`` and the non-foreground fixed.
-Object = foreground - hand - forearm.
+so the prior is capped at ``palm_prior`` and the colour decides. A per-video chromaticity model
+(:mod:`hhor.masks.colour`) learnt from confidently-hand pixels (foreground inside the eroded prior) against
+confidently-other ones (foreground well outside the dilated prior), each side less the colours rarer there than
+on the other side (the object covering the hand; the hand outside a prior that is a few pixels off), then decides
+each foreground pixel by ``clip(d / prior_sigma_px, ±2) + colour_weight * llr > 0`` with ``d`` the signed
+distance (px) to the prior's boundary (positive inside): the colour overrides the prior where the object covers
+the hand and where the prior is off. Optionally (``grabcut_iterations`` > 0) GrabCut on the foreground's
+bounding box refines that hand/object split, with the pixels of ``|score| > 2.5`` and the non-foreground fixed.
+Object = foreground - hand - forearm, except that forearm-region foreground of a clear object colour
+(``llr < -forearm_object_llr``) touching the rest stays object: the object held in front of the forearm.
 """
 
 from __future__ import annotations
@@ -136,14 +137,21 @@ def make_semantic_maps(
         other_px.append(frames[i][body[i] & (cv2.dilate(p, kernel(_OTHER_PX)) == 0)])
     rng = np.random.default_rng(0)
     inside, other = _sample(hand_px, rng), _sample(other_px, rng)
-    # Object pixels covering the hand contaminate the inside samples; colours rarer inside than outside are dropped.
-    inside = inside[ColourModel(inside, other, cfg.skin_bins).llr(inside) > 0]
-    colour = ColourModel(inside, other, cfg.skin_bins)
+    # Each side's samples are contaminated by the other: object pixels covering the hand inside the prior, hand
+    # pixels outside a prior that is off by a few pixels. A first model drops from each side the colours rarer
+    # there than on the other side.
+    first = ColourModel(inside, other, cfg.colour_bins, cfg.brightness_bins)
+    inside, other = inside[first.llr(inside) > 0], other[first.llr(other) < 0]
+    colour = ColourModel(inside, other, cfg.colour_bins, cfg.brightness_bins)
 
     labels = np.zeros((n, h, w), np.uint8)
     for i in range(n):
-        score = cfg.colour_weight * cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
+        llr = cv2.GaussianBlur(colour.llr(frames[i]), (0, 0), 1.0)
+        score = cfg.colour_weight * llr
         if observed[i]:
+            # The object in front of the forearm: foreground of a clear object colour there, touching the rest, stays.
+            in_front = foreground[i] & forearm[i] & (llr < -cfg.forearm_object_llr)
+            body[i] = _touching(body[i] | in_front, body[i])
             prior_score = np.clip(_signed_distance(prior[i]) / cfg.prior_sigma_px, -_PRIOR_CLIP, _PRIOR_CLIP)
             prior_score[palm[i]] = np.minimum(prior_score[palm[i]], cfg.palm_prior)
             score += prior_score

@@ -87,10 +87,12 @@ properties:
       texture_ncc: {type: number, minimum: -1, maximum: 1}
       min_blob: {type: number, minimum: 0, maximum: 1}
       max_changed_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
-      skin_bins: {enum: [4, 8, 16, 32, 64]}
+      colour_bins: {type: integer, minimum: 2}
+      brightness_bins: {type: integer, minimum: 1}
       prior_sigma_px: {type: number, exclusiveMinimum: 0}
       palm_prior: {type: number}
       colour_weight: {type: number, minimum: 0}
+      forearm_object_llr: {type: number, minimum: 0}
       grabcut_iterations: {type: integer, minimum: 0}
       forearm_margin: {type: number, exclusiveMinimum: 0}
       forearm_length_m: {type: number, exclusiveMinimum: 0}
