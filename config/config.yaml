@@ -74,7 +74,7 @@ masks:
   texture_ncc: 0.85         # textured patches that correlate this well with the background are background
   min_blob: 0.001           # drop components smaller than this fraction of the image
   max_changed_fraction: 0.6 # error if most frames differ from the background photo in more pixels than this
-  colour_bins: 32           # chromaticity bins per axis of the per-video hand/object colour models ...
+  colour_bins: 48           # chromaticity bins per axis of the per-video hand/object colour models ...
   brightness_bins: 4        # ... times this many brightness bins (shading moves a colour along brightness only)
   prior_sigma_px: 3.0       # softness (px) of the rendered-hand prior at its boundary
   palm_prior: 0.5           # cap of the prior where the rendered hand shows its palm side (the object may cover it)

@@ -165,7 +165,7 @@ class MasksConfig:
     texture_ncc: float = 0.85  # a textured patch that correlates this well with the background is background (0.6 took object parts: README)
     min_blob: float = 0.001  # connected components smaller than this fraction of the image are dropped
     max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match
-    colour_bins: int = 32  # chromaticity bins per axis of the per-video hand/object colour models ...
+    colour_bins: int = 48  # chromaticity bins per axis of the per-video hand/object colour models ...
     brightness_bins: int = 4  # ... times this many brightness bins (hhor.masks.colour)
     prior_sigma_px: float = 3.0  # softness of the rendered-hand prior at its boundary
     palm_prior: float = 0.5  # cap of the prior where the rendered hand shows its palm side (the object may cover it)
