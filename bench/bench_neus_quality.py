@@ -14,8 +14,9 @@ The pipeline's object mesh — ``split_mesh`` then ``fill_mesh`` with config.yam
 canonical (no ICP) and after ICP, as the ``evaluate`` rule scores ``object_filled.ply``: the Poisson fill closes
 the surface the hand covered, which the bare object part lacks.
 ``--tracked DIR`` trains on the tracked cameras ``DIR/<obj>/hand/cameras.npz`` and the frames ``DIR/<obj>/frames``
-of ``bench/bench_hand_fit.py`` instead of the GT cameras (GT semantic maps still): their world frame is the fitted
-hand's, so only the ICP column is meaningful.
+of ``bench/bench_hand_fit.py`` instead of the GT cameras: their world frame is the fitted hand's, so only the ICP
+columns are meaningful. ``--masks DIR`` trains on the semantic maps ``DIR/<obj>/labels`` (``make_masks`` outputs)
+instead of the GT maps; the object PSNR is then taken over their object pixels.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
@@ -76,7 +77,8 @@ def post_config() -> PostConfig:
     return section(PostConfig, yaml.safe_load((REPO / "config/config.yaml").read_text())["post"], "post")
 
 
-def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None) -> dict:
+def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None,
+        masks: Path | None = None) -> dict:
     if tracked is None:
         frames, cameras = work / "frames", work / "cameras_gt"
         if not (frames / "frames.json").is_file():
@@ -86,10 +88,14 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     else:
         frames, cameras = tracked / capture.name / "frames", tracked / capture.name / "hand"
         work = work.with_name(f"{work.name}_tracked")
+    semantics = capture / "gt" / "semantic.npz"
+    if masks is not None:
+        semantics = masks / capture.name / "labels"
+        work = work.with_name(f"{work.name}_masks")
     out = work / variant
     w0, c0 = time.perf_counter(), time.process_time()
-    metrics = train_variant(frames, cameras, capture / "gt" / "semantic.npz", out, variant, cfg, threads=threads)
-    mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, capture / "gt" / "semantic.npz")
+    metrics = train_variant(frames, cameras, semantics, out, variant, cfg, threads=threads)
+    mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, semantics)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
     part = object_part(mesh)
@@ -113,11 +119,12 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
 def main() -> None:
     parser = neus_bench_parser(__doc__, ["ours"], "results/bench_neus_quality")
     parser.add_argument("--tracked", type=Path, default=None, help="bench_hand_fit work dir whose tracked cameras to train on")
+    parser.add_argument("--masks", type=Path, default=None, help="make_masks outputs <DIR>/<obj>/labels to train on instead of the GT maps")
     args = parser.parse_args()
     cfg = neus_config(args.profile, args.set)
-    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked)
+    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked, args.masks)
             for obj in args.objects for variant in args.variants]
-    print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  overrides {' '.join(args.set) or '-'}")
+    print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}")
     print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
