@@ -208,12 +208,13 @@ def test_colour_model_scores_shaded_skin_like_lit_skin():
     rng = np.random.default_rng(4)
     noisy = lambda rgb, n: np.clip(np.array(rgb) + rng.normal(0, 5, (n, 3)), 0, 255).astype(np.uint8)  # noqa: E731
     skin, green, white = [205, 150, 120], [90, 160, 80], [225, 225, 220]
-    model = ColourModel(noisy(skin, 4000), np.concatenate([noisy(green, 2000), noisy(white, 2000)]))
+    cfg = MasksConfig()
+    model = ColourModel(noisy(skin, 4000), np.concatenate([noisy(green, 2000), noisy(white, 2000)]), cfg.colour_bins, cfg.brightness_bins)
     shade = lambda rgb: (0.55 * np.array(rgb)).round().astype(np.uint8)  # noqa: E731
     assert model.llr(np.array([skin, shade(skin)], np.uint8)).min() > 2
     assert model.llr(np.array([green, shade(green), white, shade(white)], np.uint8)).max() < -2
     with pytest.raises(ValueError, match="colour_bins"):
-        ColourModel(noisy(skin, 10), noisy(green, 10), chroma_bins=1)
+        ColourModel(noisy(skin, 10), noisy(green, 10), 1, cfg.brightness_bins)
 
 
 def test_object_in_front_of_the_forearm_stays_object(hand):

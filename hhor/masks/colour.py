@@ -16,7 +16,7 @@ from scipy import ndimage as ndi
 class ColourModel:
     """Log-likelihood ratio of hand versus other colours, learnt from (n, 3) uint8 RGB samples of each."""
 
-    def __init__(self, hand: np.ndarray, other: np.ndarray, chroma_bins: int = 48, brightness_bins: int = 4):
+    def __init__(self, hand: np.ndarray, other: np.ndarray, chroma_bins: int, brightness_bins: int):
         if chroma_bins < 2 or brightness_bins < 1:
             raise ValueError(f"masks.colour_bins must be ≥ 2 and masks.brightness_bins ≥ 1, got {chroma_bins}, {brightness_bins}")
         self.shape = (chroma_bins, chroma_bins, brightness_bins)
