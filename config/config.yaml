@@ -81,7 +81,7 @@ masks:
   colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
   forearm_object_llr: 2.0   # forearm-region foreground with a colour llr below minus this stays object (held in front)
   grabcut_iterations: 2     # GrabCut refinement of the hand/object split (0: off)
-  forearm_margin: 1.25      # forearm proxy radius / wrist radius
+  forearm_margin: 1.5       # forearm proxy radius / wrist radius (1.25 missed the forearm of a tracked wrist that is off)
   forearm_length_m: 0.35
 
 neus:

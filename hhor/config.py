@@ -172,7 +172,7 @@ class MasksConfig:
     colour_weight: float = 1.0  # weight of the colour log-likelihood ratio against the prior
     forearm_object_llr: float = 2.0  # forearm-region foreground with colour llr below minus this stays object
     grabcut_iterations: int = 2  # GrabCut refinement of the hand/object split (0: off)
-    forearm_margin: float = 1.25  # forearm proxy radius / wrist radius
+    forearm_margin: float = 1.5  # forearm proxy radius / wrist radius (wide enough to catch a forearm the tracked wrist misses)
     forearm_length_m: float = 0.35
 
 

@@ -6,7 +6,8 @@ centre and principal axes give the *wrist plane*; the hand is the part of the me
 and the forearm is approximated by the convex frustum swept from the wrist ring along the arm axis (radius
 grown by ``forearm_margin``, widening by 40 % over its length like a forearm towards the elbow). Its image is
 the convex hull of the projected frustum rings, which for an edge-on wrist is the half-plane cut by the line
-through the projected wrist-edge vertices, bounded to the arm's width.
+through the projected wrist-edge vertices, bounded to the arm's width; it is clipped to the arm's side of the
+line through the projected wrist centre across the projected arm axis, where the wider ring would poke past it.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from hhor.hand.model import HandModelData
 WRIST, MIDDLE_MCP = 0, 4  # MANO joint order
 _TAPER = 0.4  # forearm radius grows by this fraction from wrist to elbow
 _RINGS = 6
+_MIN_AXIS_PX = 3.0  # projected 5 cm of arm axis shorter than this: seen end-on, no wrist line
 
 
 def wrist_edge_vertices(model: HandModelData, band_m: float = 0.004) -> np.ndarray:
@@ -72,4 +74,13 @@ def forearm_region(plane: WristPlane, R: np.ndarray, T: np.ndarray, K: np.ndarra
     if len(cam) >= 3:
         hull = cv2.convexHull(np.round((project(cam, K) - 0.5) * 16).astype(np.int32))
         cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=4)
-    return mask.astype(bool)
+    region = mask.astype(bool)
+    # A frustum wider than the wrist pokes past the wrist in an oblique view: keep the arm's side of the line
+    # through the projected wrist centre, across the projected arm axis (when the arm is not seen end-on).
+    ends = np.stack([plane.centre, plane.centre + 0.05 * plane.axis]) @ R.T + T
+    if (ends[:, 2] > 1e-2).all():
+        c, tip = project(ends, K)
+        if np.linalg.norm(tip - c) > _MIN_AXIS_PX:
+            yy, xx = np.mgrid[:height, :width]
+            region &= (xx + 0.5 - c[0]) * (tip - c)[0] + (yy + 0.5 - c[1]) * (tip - c)[1] >= 0
+    return region
