@@ -48,6 +48,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
+from hhor.camera import project
 from hhor.config import FitConfig, HandConfig, MasksConfig
 from hhor.hand.keypoints import Keypoints
 from hhor.hand.model import NUM_BETAS, NUM_POSE, HandLayer, HandModelData, axis_angle_to_matrix
@@ -376,7 +377,7 @@ def posed_hand(R, T, K, hand_kp, hand_j, kp: Keypoints, observed) -> dict[str, n
     ``reprojection_error`` (N,) against the detections ``kp`` over the ``observed`` (N,) frames (NaN elsewhere)."""
     keypoints = np.einsum("nij,nkj->nki", R, hand_kp) + T[:, None]
     joints = np.einsum("nij,nkj->nki", R, hand_j) + T[:, None]
-    uv_hat = keypoints[..., :2] / keypoints[..., 2:3] * np.diag(K)[:2] + K[:2, 2]
+    uv_hat = project(keypoints, K)
     err = np.linalg.norm(uv_hat - np.nan_to_num(kp.keypoints), axis=-1)
     use = (kp.confidence > 0) & observed[:, None]
     reproj = np.where(use.any(1), (err * use).sum(1) / np.maximum(use.sum(1), 1), np.nan)
