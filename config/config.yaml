@@ -99,6 +99,8 @@ neus:
   grid_lr: 1.0e-2       # grid features
   pose_lr: 3.0e-4       # per-frame se(3) corrections; 1e-3 gave a larger object CD on GT and on tracked cameras
                         # (README, camera step), 3e-3 larger still
+  pose_decay: 3.0       # decoupled decay of the se(3) corrections towards 0 (AdamW): bounds the random walk of
+                        # the corrections on exact cameras (README, camera step); 10 or more held back 3° corrections
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)

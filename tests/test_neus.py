@@ -111,6 +111,21 @@ def test_row_sparse_adam_is_adam_on_touched_rows():
     assert torch.all(sparse[10:] == 1.0)  # untouched rows do not move
 
 
+def test_row_sparse_adam_decay_is_adamw():
+    torch.manual_seed(0)
+    ref, ours = (torch.nn.Parameter(torch.ones(5, 6)) for _ in range(2))
+    opts = [torch.optim.AdamW([ref], lr=0.01, betas=(0.9, 0.99), eps=1e-15, weight_decay=20.0),
+            RowSparseAdam([{"params": [ours], "decay": 20.0}], lr=0.01)]
+    for _ in range(5):
+        w = torch.randn(5, 6)
+        for p, opt in zip((ref, ours), opts):
+            opt.zero_grad()
+            (p * w).sum().backward()
+            opt.step()
+    assert torch.allclose(ours, ref, atol=1e-6)
+    assert ours.abs().max() < 0.5  # the decay (1 − 0.2 per step) dominates the five Adam steps of 0.01
+
+
 def test_barf_weights():
     L = 6
     assert torch.all(barf_weights(0.0, L) == 0)

@@ -17,11 +17,12 @@ class RowSparseAdam(torch.optim.Optimizer):
     """Adam; groups with ``row_sparse=True`` (2-D parameters) update only rows whose gradient is non-zero.
 
     Update of a row with gradient ``g`` at its ``k``-th touch: ``m ← β₁m + (1−β₁)g``, ``v ← β₂v + (1−β₂)g²``,
-    ``p ← p − lr · (m / (1−β₁ᵏ)) / (sqrt(v / (1−β₂ᵏ)) + ε)``.
+    ``p ← p − lr · (m / (1−β₁ᵏ)) / (sqrt(v / (1−β₂ᵏ)) + ε)``. A dense group's ``decay`` ``λ`` first shrinks
+    the parameter, ``p ← (1 − lr·λ) p`` (AdamW's decoupled weight decay; 0: off).
     """
 
     def __init__(self, params, lr: float = 1e-3, betas=(0.9, 0.99), eps: float = 1e-15):
-        super().__init__(params, {"lr": lr, "betas": betas, "eps": eps, "row_sparse": False})
+        super().__init__(params, {"lr": lr, "betas": betas, "eps": eps, "row_sparse": False, "decay": 0.0})
         self._scratch: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # not in the state dict: zero between steps
 
     def _touched_rows(self, p: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -73,6 +74,8 @@ class RowSparseAdam(torch.optim.Optimizer):
                     state["exp_avg"] = torch.zeros_like(p)
                     state["exp_avg_sq"] = torch.zeros_like(p)
                     state["step"] = torch.zeros((), dtype=torch.int32)
+                if group["decay"]:
+                    p.mul_(1 - lr * group["decay"])
                 m, v, k = state["exp_avg"], state["exp_avg_sq"], state["step"]
                 k += 1
                 kk = int(k)

@@ -124,7 +124,7 @@ class Trainer:
         if grid_params:
             groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid", "row_sparse": True})
         if self.poses is not None:
-            groups.append({"params": list(self.poses.parameters()), "lr": cfg.pose_lr, "name": "pose"})
+            groups.append({"params": list(self.poses.parameters()), "lr": cfg.pose_lr, "name": "pose", "decay": cfg.pose_decay})
         self.optimizer = RowSparseAdam(groups, betas=(0.9, 0.99), eps=1e-15)
         self.base_lrs = [g["lr"] for g in groups]
         train_labels = scene.labels[scene.train_ids].numpy()

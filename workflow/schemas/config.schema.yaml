@@ -113,6 +113,7 @@ properties:
       lr: {type: number, exclusiveMinimum: 0}
       grid_lr: {type: number, exclusiveMinimum: 0}
       pose_lr: {type: number, minimum: 0}
+      pose_decay: {type: number, minimum: 0}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
       variance_init: {type: number}
