@@ -124,6 +124,11 @@ def test_row_sparse_adam_decay_is_adamw():
             opt.step()
     assert torch.allclose(ours, ref, atol=1e-6)
     assert ours.abs().max() < 0.5  # the decay (1 − 0.2 per step) dominates the five Adam steps of 0.01
+    old = opts[1].state_dict()
+    del old["param_groups"][0]["decay"]  # a checkpoint written before the option existed still loads and steps
+    opts[1].load_state_dict(old)
+    opts[1].step()
+    assert opts[1].param_groups[0]["decay"] == 0.0
 
 
 def test_barf_weights():

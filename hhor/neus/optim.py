@@ -25,6 +25,11 @@ class RowSparseAdam(torch.optim.Optimizer):
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps, "row_sparse": False, "decay": 0.0})
         self._scratch: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # not in the state dict: zero between steps
 
+    def __setstate__(self, state):
+        super().__setstate__(state)
+        for group in self.param_groups:  # a state dict saved before ``decay`` existed
+            group.setdefault("decay", 0.0)
+
     def _touched_rows(self, p: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows with a gradient and their summed gradient (K,), (K, F)."""
         if not g.is_sparse:
