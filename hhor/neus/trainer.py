@@ -255,6 +255,8 @@ class Trainer:
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
         self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:  # the config's decay, not the checkpoint's (lr: _set_schedules)
+            group["decay"] = self.cfg.pose_decay if group["name"] == "pose" else 0.0
         self.sampler.load_state_dict(state["sampler"])
         self.iteration = int(state["iteration"])
         self._set_s_floor()
