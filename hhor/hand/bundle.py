@@ -190,10 +190,13 @@ class Anchor:
         return cam, Jc, e, w / (1 + r2), float((w * self.scale_px**2 * np.log1p(r2)).sum())
 
 
-def _cost(R, T, X, tracks: Tracks, K, scale: float, anchor: Anchor | None) -> float:
+def _cost(R, T, X, tracks: Tracks, K, scale: float, anchor: Anchor | None) -> tuple[float, tuple | None]:
+    """E of the module docstring, and the anchor's :meth:`Anchor.residuals` at (R, T) (None without an anchor),
+    which the next Levenberg–Marquardt step reuses when this state is accepted."""
     e = project_with_jacobians(R[tracks.frame], T[tracks.frame], X[tracks.track], K)[0] - tracks.uv
     cost = float((scale**2 * np.log1p((e**2).sum(1) / scale**2)).sum())
-    return cost + (anchor.residuals(R, T, K)[4] if anchor is not None else 0.0)
+    anchor_terms = anchor.residuals(R, T, K) if anchor is not None else None
+    return cost + (anchor_terms[4] if anchor_terms is not None else 0.0), anchor_terms
 
 
 def _sum_by(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
@@ -224,7 +227,7 @@ def bundle_adjust(R, T, X, tracks: Tracks, K, scale_px: float, anchor: Anchor | 
     n, P = len(R), len(X)
     cam, pt = tracks.frame, tracks.track
     pa, pb = _track_pairs(tracks)
-    lam, cost = 1e-3, _cost(R, T, X, tracks, K, scale_px, anchor)
+    lam, (cost, anchor_terms) = 1e-3, _cost(R, T, X, tracks, K, scale_px, anchor)
     for _ in range(iterations):
         uv, Jc, JX = project_with_jacobians(R[cam], T[cam], X[pt], K)
         e = uv - tracks.uv
@@ -232,8 +235,8 @@ def bundle_adjust(R, T, X, tracks: Tracks, K, scale_px: float, anchor: Anchor | 
         JcT, JXT = Jc.transpose(0, 2, 1), JX.transpose(0, 2, 1)
         Hcc = _sum_by(cam, w[:, None, None] * (JcT @ Jc), n)
         gc = _sum_by(cam, w[:, None] * (JcT @ e[:, :, None])[..., 0], n)
-        if anchor is not None:
-            acam, aJ, ae, aw, _ = anchor.residuals(R, T, K)
+        if anchor_terms is not None:
+            acam, aJ, ae, aw, _ = anchor_terms
             aJT = aJ.transpose(0, 2, 1)
             Hcc += _sum_by(acam, aw[:, None, None] * (aJT @ aJ), n)
             gc += _sum_by(acam, aw[:, None] * (aJT @ ae[:, :, None])[..., 0], n)
@@ -251,10 +254,11 @@ def bundle_adjust(R, T, X, tracks: Tracks, K, scale_px: float, anchor: Anchor | 
             bp = -gp - _sum_by(pt, (Hcp.transpose(0, 2, 1) @ dc[cam][:, :, None])[..., 0], P)
             R_new = Rotation.from_rotvec(dc[:, :3]).as_matrix() @ R
             T_new, X_new = T + dc[:, 3:], X + np.einsum("pij,pj->pi", Hpp_inv, bp)
-            cost_new = _cost(R_new, T_new, X_new, tracks, K, scale_px, anchor)
+            cost_new, anchor_terms_new = _cost(R_new, T_new, X_new, tracks, K, scale_px, anchor)
             if cost_new < cost:
                 improved, gain = True, (cost - cost_new) / max(cost, 1e-12)
                 R, T, X, cost, lam = R_new, T_new, X_new, cost_new, max(lam / 3, 1e-9)
+                anchor_terms = anchor_terms_new
                 break
             lam *= 4
         if not improved or gain < 1e-7:
