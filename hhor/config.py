@@ -110,6 +110,7 @@ class NeusConfig:
     """
 
     backend: Literal["grid", "mlp"] = "grid"
+    grid_resolution: int = 128  # grid backend: vertices per axis of the finest level over the bounding cube
     cameras: Literal["groundtruth", "tracked"] = "groundtruth"
     semantics: Literal["groundtruth", "masks"] = "groundtruth"
     iterations: int = 1000

@@ -246,6 +246,13 @@ def _tiny_trainer(tmp_path, variant="ours", iterations=20):
     return Trainer(toy_scene(), cfg, variant, tmp_path)
 
 
+def test_grid_resolution_sets_the_finest_level(tmp_path):
+    trainer = Trainer(toy_scene(), replace(TINY, grid_resolution=40), "vanilla", tmp_path)
+    grid = trainer.model.field.grid
+    assert grid.resolutions[0] == 16 and grid.resolutions[-1] == 40
+    assert grid.table.shape[0] == sum(r**3 for r in grid.resolutions)
+
+
 def test_training_lowers_the_loss(tmp_path):
     trainer = _tiny_trainer(tmp_path, "ours", iterations=40)
     first = np.mean([trainer.step()["loss"] for _ in range(3)])

@@ -112,7 +112,7 @@ class Trainer:
         self.out_dir = Path(out_dir)
         self.device = pick_device(cfg.device)
         n = len(scene.images)
-        field = make_field(cfg.backend)
+        field = make_field(cfg.backend, **({"finest_resolution": cfg.grid_resolution} if cfg.backend == "grid" else {}))
         deformation = DeformationField(n) if self.variant.deformation else None
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,

@@ -101,6 +101,7 @@ properties:
     additionalProperties: false
     properties:
       backend: {enum: [grid, mlp]}
+      grid_resolution: {type: integer, minimum: 17}
       cameras: {enum: [groundtruth, tracked]}
       semantics: {enum: [groundtruth, masks]}
       iterations: {type: integer, minimum: 1}
