@@ -1,6 +1,6 @@
 """Pose refinement from perturbed GT cameras: median rotation / translation error before and after training.
 
-    python bench/bench_neus_poses.py [--objects orange] [--variants vanilla camera] [--deg 3] [--mm 5]
+    python bench/bench_neus_poses.py [--objects orange] [--variants vanilla camera] [--deg 3] [--mm 5] [--about camera|centre]
         [--profile default] [--root data/realism/own] [--work results/bench_neus_poses] [--set key=value ...]
 
 Each training frame's GT world-to-camera ``w2c`` is perturbed by a random rigid motion ``w2c' = Δ·w2c`` with a
@@ -30,8 +30,10 @@ from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.trainer import train_variant
 
 
-def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0) -> np.ndarray:
-    """``Δ_i · w2c_i`` (N, 4, 4) with rotations of ``deg`` degrees and translations of ``mm`` mm (random directions)."""
+def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0, centre: np.ndarray | None = None) -> np.ndarray:
+    """``Δ_i · w2c_i`` (N, 4, 4) with rotations of ``deg`` degrees and translations of ``mm`` mm (random directions),
+    in the camera frame; with ``centre`` (3,) instead the camera is moved rigidly by ``Δ_i`` with the rotation about
+    that world point (an orbit: the error a misfitted hand pose gives), ``w2c_i · M_i⁻¹``."""
     rng = np.random.default_rng(seed)
     axes = rng.normal(size=(len(w2c), 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
@@ -40,7 +42,12 @@ def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0) -> np.ndarray
     delta = np.tile(np.eye(4), (len(w2c), 1, 1))
     delta[:, :3, :3] = Rotation.from_rotvec(np.deg2rad(deg) * axes).as_matrix()
     delta[:, :3, 3] = 1e-3 * mm * dirs
-    return delta @ w2c
+    if centre is None:
+        return delta @ w2c
+    shift = np.eye(4)
+    shift[:3, 3] = centre
+    move = shift @ delta @ np.linalg.inv(shift)  # about the centre, then the translation
+    return w2c @ np.linalg.inv(move)
 
 
 def pose_errors(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,12 +62,15 @@ def main() -> None:
     ap = neus_bench_parser(__doc__, ["vanilla", "camera"], "results/bench_neus_poses")
     ap.add_argument("--deg", type=float, default=3.0)
     ap.add_argument("--mm", type=float, default=5.0)
+    ap.add_argument("--about", choices=["camera", "centre"], default="camera",
+                    help="rotate each camera about itself, or orbit it about the bounding sphere's centre")
     args = ap.parse_args()
     cfg = neus_config(args.profile, args.set)
     rows = []
     for obj in args.objects:
         capture, work = Path(args.root) / obj, Path(args.work) / args.profile / obj
-        frames, gt_cams, cams = work / "frames", work / "cameras_gt", work / f"cameras_perturbed_{args.deg:g}deg_{args.mm:g}mm"
+        tag = f"{args.deg:g}deg_{args.mm:g}mm" + ("_orbit" if args.about == "centre" else "")
+        frames, gt_cams, cams = work / "frames", work / "cameras_gt", work / f"cameras_perturbed_{tag}"
         if not (frames / "frames.json").is_file():
             extract_frames(capture, frames)
         if not (gt_cams / "cameras_sphere.npz").is_file():
@@ -70,12 +80,12 @@ def main() -> None:
             # same bounding sphere as the GT cameras: only the poses are perturbed
             sphere = np.load(gt_cams / "cameras_sphere.npz")["scale_mat_0"]
             centre, radius = sphere[:3, 3], sphere[0, 0]
-            w2c = perturb(gt["w2c"], args.deg, args.mm)
+            w2c = perturb(gt["w2c"], args.deg, args.mm, centre=centre if args.about == "centre" else None)
             cams.mkdir(parents=True, exist_ok=True)
             np.savez(cams / "cameras.npz", K=gt["K"], w2c=w2c)
             np.savez(cams / "cameras_sphere.npz", **neus_cameras(gt["K"], w2c, centre, radius))
         for variant in args.variants:
-            out = work / f"{variant}_{args.deg:g}deg_{args.mm:g}mm"
+            out = work / f"{variant}_{tag}"
             w0 = time.perf_counter()
             metrics = train_variant(frames, cams, capture / "gt" / "semantic.npz", out, variant, cfg, threads=args.threads)
             mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, capture / "gt" / "semantic.npz")
@@ -92,7 +102,7 @@ def main() -> None:
                    "holdout_psnr_object": metrics["holdout_psnr_object"]}
             (out / "poses.json").write_text(json.dumps(row, indent=1))
             rows.append(row)
-    print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm  overrides {' '.join(args.set) or '-'}")
+    print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm about the {args.about}  overrides {' '.join(args.set) or '-'}")
     print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'aligned °':>10s} {'aligned mm':>11s} "
           f"{'CD mm':>7s} {'% diag':>7s}")
     for r in rows:
