@@ -102,8 +102,6 @@ neus:
                         # (README, camera step), 3e-3 larger still
   pose_decay: 3.0       # decoupled decay of the se(3) corrections towards 0 (AdamW): bounds the random walk of
                         # the corrections on exact cameras (README, camera step); 10 or more held back 3° corrections
-  pose_translation_unit: radius  # translation of the corrections in units of the sphere radius, or of each camera's
-                                 # distance to the sphere centre (distance: the image moves as fast under both parts)
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)

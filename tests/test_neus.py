@@ -16,7 +16,7 @@ from hhor.neus.encodings import barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
-from hhor.neus.poses import PoseRefinement, se3_apply, se3_exp, skew
+from hhor.neus.poses import se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.trainer import Trainer, interpolate_frames, s_floor
@@ -552,24 +552,6 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
     np.savez(tmp_path / "cams" / "cameras.npz", **cams, observed=np.arange(20) % 10 == 5)  # only held-out frames
     with pytest.raises(ValueError, match="no frame to train on"):
         load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
-
-
-def test_pose_translation_unit_scales_the_translation(tmp_path):
-    """With ``distance`` units a frame's correction (ω, u) moves its camera by distance · u in the camera frame;
-    a checkpoint of the other unit does not load."""
-    c2w = torch.eye(4).repeat(2, 1, 1)
-    poses = PoseRefinement(2, torch.tensor([1.0, 4.0]))
-    with torch.no_grad():
-        poses.xi[:] = torch.tensor([0.0, 0.0, 0.0, 0.01, 0.0, 0.0])
-    moved = poses.refine_all(c2w)[:, :3, 3]
-    assert torch.allclose(moved, torch.tensor([[0.01, 0.0, 0.0], [0.04, 0.0, 0.0]]))
-    scene = toy_scene()
-    trainer = Trainer(scene, replace(TINY, iterations=2, pose_translation_unit="distance"), "camera", tmp_path)
-    assert torch.allclose(trainer.poses.translation_scale[:, 0], scene.c2w[:, :3, 3].norm(dim=1))
-    trainer.step()
-    trainer.save(tmp_path / "checkpoint.pt")
-    with pytest.raises(ValueError, match="pose_translation_unit 'distance'.*config says 'radius'"):
-        Trainer(scene, replace(TINY, iterations=2), "camera", tmp_path).load(tmp_path / "checkpoint.pt")
 
 
 def test_se3_exp_against_the_matrix_exponential():

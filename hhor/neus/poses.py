@@ -50,28 +50,16 @@ def se3_apply(xi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
 
 
 class PoseRefinement(nn.Module):
-    """Per-frame se(3) corrections (zero-init) applied on the right of camera-to-world: ``c2w · exp(ξ_t)``.
+    """Per-frame se(3) corrections (zero-init) applied on the right of camera-to-world: ``c2w · exp(ξ_t)``."""
 
-    ``ξ_t = (ω_t, s_t · u_t)`` with the parameters ``xi`` = (ω, u) (N, 6): ``translation_scale`` ``s`` (N,) sets
-    the unit of the translation part (1: the normalised frame's unit, the bounding sphere's radius; the camera's
-    distance to the sphere centre: a step of u shifts the image of the centre as much as the same step of ω).
-    """
-
-    def __init__(self, n_frames: int, translation_scale: torch.Tensor | None = None):
+    def __init__(self, n_frames: int):
         super().__init__()
         self.xi = nn.Parameter(torch.zeros(n_frames, 6))
-        scale = torch.ones(n_frames) if translation_scale is None else translation_scale.float()
-        self.register_buffer("translation_scale", scale.reshape(n_frames, 1), persistent=False)
-
-    def twists(self, frame_ids: torch.Tensor | None = None) -> torch.Tensor:
-        """ξ (B, 6) of ``frame_ids`` (B,) (None: all frames), translation in the normalised frame's unit."""
-        xi, scale = (self.xi, self.translation_scale) if frame_ids is None else (self.xi[frame_ids], self.translation_scale[frame_ids])
-        return torch.cat([xi[:, :3], xi[:, 3:] * scale], dim=1)
 
     def forward(self, frame_ids: torch.Tensor, c2w: torch.Tensor) -> torch.Tensor:
         """``frame_ids`` (B,), ``c2w`` (B, 4, 4) -> refined (B, 4, 4)."""
-        return c2w @ se3_exp(self.twists(frame_ids))
+        return c2w @ se3_exp(self.xi[frame_ids])
 
     def refine_all(self, c2w: torch.Tensor) -> torch.Tensor:
         """All frames' refined camera-to-world (N, 4, 4)."""
-        return c2w @ se3_exp(self.twists())
+        return c2w @ se3_exp(self.xi)

@@ -117,11 +117,7 @@ class Trainer:
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
                                   eikonal_fraction=cfg.eikonal_fraction).to(self.device)
-        if self.variant.pose_refinement:
-            distance = scene.c2w[:, :3, 3].norm(dim=1) if cfg.pose_translation_unit == "distance" else None
-            self.poses = PoseRefinement(n, distance).to(self.device)
-        else:
-            self.poses = None
+        self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
         grid_params = [p for name, p in self.model.named_parameters() if name.endswith("grid.table")]
         grid_ids = {id(p) for p in grid_params}
         groups = [{"params": [p for p in self.model.parameters() if id(p) not in grid_ids], "lr": cfg.lr, "name": "net"}]
@@ -242,8 +238,7 @@ class Trainer:
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
-                "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
-                "pose_translation_unit": self.cfg.pose_translation_unit}
+                "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat}
 
     def save(self, path: str | Path) -> None:
         """Atomic checkpoint write (temporary file, then rename)."""
@@ -256,10 +251,6 @@ class Trainer:
         state = torch.load(path, map_location=self.device, weights_only=False)
         if state["variant"] != self.variant_name or state["backend"] != self.cfg.backend:
             raise ValueError(f"checkpoint {path} is of variant {state['variant']}/{state['backend']}, not {self.variant_name}/{self.cfg.backend}")
-        unit = state.get("pose_translation_unit", "radius")  # checkpoints written before the setting: radius
-        if self.poses is not None and unit != self.cfg.pose_translation_unit:
-            raise ValueError(f"checkpoint {path} has pose corrections with neus.pose_translation_unit {unit!r}, the config "
-                             f"says {self.cfg.pose_translation_unit!r}: delete the checkpoint to train afresh, or set it back")
         self.model.load_state_dict(state["model"])
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])

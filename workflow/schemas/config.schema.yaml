@@ -115,7 +115,6 @@ properties:
       grid_lr: {type: number, exclusiveMinimum: 0}
       pose_lr: {type: number, minimum: 0}
       pose_decay: {type: number, minimum: 0}
-      pose_translation_unit: {enum: [radius, distance]}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
       variance_init: {type: number}
