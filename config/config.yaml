@@ -86,7 +86,8 @@ masks:
 
 neus:
   backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
-  grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest)
+  grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest);
+                        # 256 was no better at this budget, with 1.25 GB checkpoints (README)
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
   iterations: 1000      # default profile: ~10 min per object on a shared 2-core CPU (grid backend, variant ours)
