@@ -57,7 +57,7 @@ def test_geometric_init_is_a_sphere():
     torch.manual_seed(0)
     x = torch.randn(2000, 3)
     x = x / x.norm(dim=-1, keepdim=True) * torch.rand(2000, 1) * 0.9
-    for field in (MLPField(), make_field("grid", finest_resolution=32)):  # the paper's 8×256 network
+    for field in (MLPField(), make_field("grid", grid_resolution=32)):  # the paper's 8×256 network
         sdf = field.sdf(x)[:, 0]
         r = x.norm(dim=-1)
         assert (torch.sign(sdf) == torch.sign(r - 0.5))[(r - 0.5).abs() > 0.1].float().mean() > 0.95
@@ -65,7 +65,7 @@ def test_geometric_init_is_a_sphere():
 
 
 def test_finite_difference_gradient_matches_autograd():
-    field = make_field("grid", finest_resolution=32)
+    field = make_field("grid", grid_resolution=32)
     x = torch.rand(100, 3) * 1.2 - 0.6
     g_fd = sdf_with_gradient(field.geometry, x, "finite", 1e-3)[2]
     g_ad = sdf_with_gradient(field.geometry, x, "autograd")[2]
@@ -76,7 +76,7 @@ def test_grid_matches_grid_sample_and_analytic_gradient_matches_autograd():
     """One-gather trilinear = ``F.grid_sample`` (border, align_corners); closed-form ∇f and its parameter gradient
     (what the eikonal term back-propagates) = autograd's, also with BARF-annealed levels."""
     torch.manual_seed(0)
-    field = make_field("grid", n_levels=4, features=2, base_resolution=8, finest_resolution=32).double()
+    field = make_field("grid", grid_resolution=32, n_levels=4, features=2, base_resolution=8).double()
     for p in field.parameters():
         p.data.normal_(0.0, 0.3)
     grid = field.grid
@@ -251,6 +251,10 @@ def test_grid_resolution_sets_the_finest_level(tmp_path):
     grid = trainer.model.field.grid
     assert grid.resolutions[0] == 16 and grid.resolutions[-1] == 40
     assert grid.table.shape[0] == sum(r**3 for r in grid.resolutions)
+    trainer.step()
+    trainer.save(tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match="grid of resolution 40, the config says neus.grid_resolution 128"):
+        Trainer(toy_scene(), TINY, "vanilla", tmp_path).load(tmp_path / "checkpoint.pt")
 
 
 def test_training_lowers_the_loss(tmp_path):

@@ -210,10 +210,10 @@ class GridField(Field):
         return self.color_net(torch.cat([x, self.view_encoding(view_dir), normal, feature, appearance], dim=-1))
 
 
-def make_field(backend: str, **kwargs) -> Field:
-    """Field backend by name: ``"grid"`` (default) or ``"mlp"``."""
+def make_field(backend: str, grid_resolution: int = 128, **kwargs) -> Field:
+    """Field backend by name: ``"grid"`` (default; ``grid_resolution``: its finest level) or ``"mlp"``."""
     if backend == "grid":
-        return GridField(**kwargs)
+        return GridField(finest_resolution=grid_resolution, **kwargs)
     if backend == "mlp":
         return MLPField(**kwargs)
     raise ValueError(f"unknown field backend {backend!r} (expected 'grid' or 'mlp')")

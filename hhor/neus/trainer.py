@@ -112,7 +112,7 @@ class Trainer:
         self.out_dir = Path(out_dir)
         self.device = pick_device(cfg.device)
         n = len(scene.images)
-        field = make_field(cfg.backend, **({"finest_resolution": cfg.grid_resolution} if cfg.backend == "grid" else {}))
+        field = make_field(cfg.backend, grid_resolution=cfg.grid_resolution)
         deformation = DeformationField(n) if self.variant.deformation else None
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
@@ -238,7 +238,8 @@ class Trainer:
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
-                "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat}
+                "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
+                "grid_resolution": self.cfg.grid_resolution}
 
     def save(self, path: str | Path) -> None:
         """Atomic checkpoint write (temporary file, then rename)."""
@@ -251,6 +252,10 @@ class Trainer:
         state = torch.load(path, map_location=self.device, weights_only=False)
         if state["variant"] != self.variant_name or state["backend"] != self.cfg.backend:
             raise ValueError(f"checkpoint {path} is of variant {state['variant']}/{state['backend']}, not {self.variant_name}/{self.cfg.backend}")
+        resolution = state.get("grid_resolution", 128)  # checkpoints from before the setting: the fixed 128
+        if self.cfg.backend == "grid" and resolution != self.cfg.grid_resolution:
+            raise ValueError(f"checkpoint {path} has a grid of resolution {resolution}, the config says neus.grid_resolution "
+                             f"{self.cfg.grid_resolution}: delete the checkpoint to train afresh, or set it back")
         self.model.load_state_dict(state["model"])
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
