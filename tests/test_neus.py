@@ -567,3 +567,12 @@ def test_se3_exp_against_the_matrix_exponential():
     points = torch.randn(6, 3, generator=torch.Generator().manual_seed(2))
     T = se3_exp(xi)
     assert torch.allclose(se3_apply(xi, points), (T[:, :3, :3] @ points[..., None])[..., 0] + T[:, :3, 3], atol=1e-5)
+
+
+def test_pose_corrections_stay_zero_until_pose_start(tmp_path):
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=10, pose_lr=1e-2, pose_start=0.5), "camera", tmp_path)
+    for _ in range(5):  # progress 0.0 .. 0.4 at these steps
+        trainer.step()
+    assert torch.count_nonzero(trainer.poses.xi) == 0
+    trainer.step()  # progress 0.5: the corrections start
+    assert torch.count_nonzero(trainer.poses.xi) > 0

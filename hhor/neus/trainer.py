@@ -148,7 +148,7 @@ class Trainer:
         p, warm = self.progress(), self.cfg.warmup
         factor = p / warm if p < warm else 0.5 * (1 + math.cos(math.pi * (p - warm) / (1 - warm))) * 0.95 + 0.05
         for group, lr in zip(self.optimizer.param_groups, self.base_lrs):
-            group["lr"] = lr * factor
+            group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
         if self.model.deformation is not None and self.cfg.deformation_anneal:

@@ -115,6 +115,7 @@ properties:
       grid_lr: {type: number, exclusiveMinimum: 0}
       pose_lr: {type: number, minimum: 0}
       pose_decay: {type: number, minimum: 0}
+      pose_start: {type: number, minimum: 0, maximum: 1}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
       variance_init: {type: number}
