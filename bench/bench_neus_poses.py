@@ -9,7 +9,9 @@ random direction (camera frame, seeded); NeuS is trained on those cameras with G
 cameras (``cameras.npz``) are compared with the GT: rotation error ``∠(R_ref R_gtᵀ)`` (degrees) and camera-centre
 error (mm), medians over all frames, without any alignment and after a similarity alignment to the GT cameras
 (:func:`hhor.eval.hand.camera_errors`: the common drift of all cameras, which the images cannot see, removed).
-``vanilla`` keeps the perturbed cameras (the "before" row). Prints object, variant, minutes, median rotation error (°), median centre error (mm), object Chamfer (mm).
+``vanilla`` keeps the perturbed cameras (the "before" row). Prints object, variant, minutes, median rotation error (°), median centre error (mm),
+both after the alignment, the rotation error's roll about the optical axis and its pan/tilt (°), the median image
+distance between the GT surface projected by the refined and by the GT cameras (px), object Chamfer (mm).
 """
 
 import json
@@ -58,6 +60,22 @@ def pose_errors(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.rad2deg(np.arccos(cos)), np.linalg.norm(centre(w2c) - centre(gt), axis=1)
 
 
+def roll_and_pan_tilt(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame error rotation ``R R_gtᵀ`` (camera frame) split into its roll about the optical axis and its
+    pan/tilt (degrees, (N,) each): the rotation vector's z component and the norm of its x, y components."""
+    rotvec = Rotation.from_matrix(w2c[:, :3, :3] @ gt[:, :3, :3].transpose(0, 2, 1)).as_rotvec()
+    return np.rad2deg(np.abs(rotvec[:, 2])), np.rad2deg(np.linalg.norm(rotvec[:, :2], axis=1))
+
+
+def reprojection_shift(K: np.ndarray, w2c: np.ndarray, gt: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Per-frame median image distance (px, (N,)) between ``points`` (P, 3) projected by ``w2c`` and by ``gt``."""
+    def project(m):
+        cam = np.einsum("nij,pj->npi", m[:, :3, :3], points) + m[:, None, :3, 3]
+        uv = cam @ K.T
+        return uv[..., :2] / uv[..., 2:]
+    return np.median(np.linalg.norm(project(w2c) - project(gt), axis=2), axis=1)
+
+
 def main() -> None:
     ap = neus_bench_parser(__doc__, ["vanilla", "camera"], "results/bench_neus_poses")
     ap.add_argument("--deg", type=float, default=3.0)
@@ -94,20 +112,26 @@ def main() -> None:
             rot, pos = pose_errors(refined, gt["w2c"])
             rot_al, pos_al, _ = camera_errors(refined, gt["w2c"])  # after a similarity alignment (the common drift removed)
             gt_mesh = trimesh.load(capture / "gt_mesh.ply", process=False)
+            roll, pan_tilt = roll_and_pan_tilt(refined, gt["w2c"])
+            surface = trimesh.sample.sample_surface(gt_mesh, 500, seed=0)[0]
+            shift = reprojection_shift(gt["K"], refined, gt["w2c"], surface)
             part = object_part(mesh)
             cd = mesh_chamfer(part, gt_mesh, 50_000) if len(part.faces) else float("nan")
             row = {"object": obj, "variant": variant, "minutes": wall / 60, "rot_deg_median": float(np.median(rot)),
                    "centre_mm_median": 1e3 * float(np.median(pos)), "rot_deg_median_aligned": float(np.median(rot_al)),
-                   "centre_mm_median_aligned": float(np.median(pos_al)), "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
+                   "centre_mm_median_aligned": float(np.median(pos_al)), "roll_deg_median": float(np.median(roll)),
+                   "pan_tilt_deg_median": float(np.median(pan_tilt)), "object_shift_px_median": float(np.median(shift)),
+                   "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
                    "holdout_psnr_object": metrics["holdout_psnr_object"]}
             (out / "poses.json").write_text(json.dumps(row, indent=1))
             rows.append(row)
     print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm about the {args.about}  overrides {' '.join(args.set) or '-'}")
     print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'aligned °':>10s} {'aligned mm':>11s} "
-          f"{'CD mm':>7s} {'% diag':>7s}")
+          f"{'roll °':>7s} {'pan/tilt °':>10s} {'obj px':>7s} {'CD mm':>7s} {'% diag':>7s}")
     for r in rows:
         print(f"{r['object']:14s} {r['variant']:10s} {r['minutes']:6.1f} {r['rot_deg_median']:10.2f} {r['centre_mm_median']:11.2f} "
-              f"{r['rot_deg_median_aligned']:10.2f} {r['centre_mm_median_aligned']:11.2f} {r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
+              f"{r['rot_deg_median_aligned']:10.2f} {r['centre_mm_median_aligned']:11.2f} {r['roll_deg_median']:7.2f} "
+              f"{r['pan_tilt_deg_median']:10.2f} {r['object_shift_px_median']:7.2f} {r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
 
 
 if __name__ == "__main__":
