@@ -23,6 +23,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from bench_neus_quality import neus_bench_parser, neus_config, object_part
+from hhor.camera import project
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.eval.hand import camera_errors
 from hhor.frames import extract_frames
@@ -69,11 +70,8 @@ def roll_and_pan_tilt(w2c: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.n
 
 def reprojection_shift(K: np.ndarray, w2c: np.ndarray, gt: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Per-frame median image distance (px, (N,)) between ``points`` (P, 3) projected by ``w2c`` and by ``gt``."""
-    def project(m):
-        cam = np.einsum("nij,pj->npi", m[:, :3, :3], points) + m[:, None, :3, 3]
-        uv = cam @ K.T
-        return uv[..., :2] / uv[..., 2:]
-    return np.median(np.linalg.norm(project(w2c) - project(gt), axis=2), axis=1)
+    pixels = lambda m: project(points[None] @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3], K)  # (N, P, 2)
+    return np.median(np.linalg.norm(pixels(w2c) - pixels(gt), axis=2), axis=1)
 
 
 def main() -> None:
