@@ -576,3 +576,88 @@ def test_pose_corrections_stay_zero_until_pose_start(tmp_path):
     assert torch.count_nonzero(trainer.poses.xi) == 0
     trainer.step()  # progress 0.5: the corrections start
     assert torch.count_nonzero(trainer.poses.xi) > 0
+
+
+def test_object_motion_moves_gated_points_rigidly():
+    """``x' = x + g·(exp(ξ_t)·x − x)``: the frame's rigid motion where g = 1, the identity where g = 0, halfway at
+    0.5; the identity at init."""
+    from hhor.neus.deformation import ObjectMotion
+
+    motion = ObjectMotion(3)
+    x = torch.randn(6, 3)
+    ids = torch.tensor([0, 1, 2, 0, 1, 2])
+    assert torch.equal(motion(x, ids, torch.ones(6)), x)
+    xi = torch.tensor([[0.1, -0.2, 0.05, 0.3, 0.0, -0.1], [0.0, 0.0, 0.2, 0.0, 0.1, 0.0], [0.0] * 6])
+    with torch.no_grad():
+        motion.latents.weight.copy_(xi)
+    T = torch.linalg.matrix_exp(torch.cat([torch.cat([skew(xi[:, :3]), xi[:, 3:, None]], 2), torch.zeros(3, 1, 4)], 1))
+    rigid = (T[ids, :3, :3] @ x[..., None])[..., 0] + T[ids, :3, 3]
+    gate = torch.tensor([1.0, 1.0, 1.0, 0.0, 0.5, 0.5])
+    out = motion(x, ids, gate)
+    assert torch.allclose(out[:3], rigid[:3], atol=1e-5)
+    assert torch.equal(out[3], x[3]) and torch.allclose(out[4], 0.5 * (x[4] + rigid[4]), atol=1e-5)
+    assert torch.equal(out[5], x[5])  # frame 2 has a zero twist
+    with pytest.raises(ValueError, match="needs the gate"):
+        motion(x, ids)
+
+
+def test_renderer_gates_the_object_motion_by_the_object_probability():
+    """The renderer's warp moves a point by the object's motion in proportion to the semantic head's probability
+    of object rather than hand there: the head set to say "object" for x₀ > 0 and "hand" for x₀ < 0 (through
+    feature channels 0, 1 = relu(±50·x₀)), a translated frame moves the object side and leaves the hand side; the
+    background logit does not count (set high everywhere, it changes nothing)."""
+    from hhor.neus.deformation import ObjectMotion
+    from hhor.neus.renderer import NeuSRenderer
+
+    field = make_field("grid")
+    with torch.no_grad():  # features 0, 1 = relu(x₀), relu(−x₀)
+        field.sdf_net[0].weight.zero_()
+        field.sdf_net[0].bias.zero_()
+        field.sdf_net[0].weight[0, 0], field.sdf_net[0].weight[1, 0] = 50.0, -50.0
+        field.sdf_net[-1].weight.zero_()
+        field.sdf_net[-1].weight[1, 0], field.sdf_net[-1].weight[2, 1] = 1.0, 1.0
+        field.semantic_head[0].weight.zero_()
+        field.semantic_head[0].bias.zero_()
+        field.semantic_head[0].weight[0, 0], field.semantic_head[0].weight[1, 1] = 1.0, 1.0
+        field.semantic_head[-1].weight.zero_()
+        field.semantic_head[-1].bias.zero_()
+        field.semantic_head[-1].weight[2, 0], field.semantic_head[-1].weight[1, 1] = 1.0, 1.0
+    model = NeuSRenderer(field, 2, ObjectMotion(2))
+    with torch.no_grad():
+        model.deformation.latents.weight[1, 3:] = torch.tensor([0.0, 0.05, 0.0])
+    x = torch.tensor([[0.6, 0.1, 0.0], [-0.6, 0.1, 0.0], [0.0, 0.0, 0.3]])
+    p = model.object_probability(x)
+    assert p[0] > 0.99 and p[1] < 0.01 and p[2] == pytest.approx(0.5)  # x₀ = 0: neither hand nor object
+    moved = model.warp(x, torch.tensor([1, 1, 1])) - x
+    assert torch.allclose(moved, p[:, None] * torch.tensor([0.0, 0.05, 0.0]), atol=1e-6)
+    with torch.no_grad():
+        field.semantic_head[-1].bias[0] = 20.0
+    assert torch.allclose(model.object_probability(x), p)
+    assert torch.equal(model.warp(x, torch.tensor([0, 0, 0])), x)
+
+
+def test_object_rigid_deformation_model_trains_and_fills_held_out_codes(tmp_path):
+    """``deformation_model: object_rigid`` builds the gated motion, whose twists are optimised like the pose
+    corrections (their own group: ``pose_lr``, ``pose_decay``); they train, the held-out frame's is interpolated
+    like the field's codes, and a checkpoint of one model does not load into the other."""
+    from hhor.neus.deformation import ObjectMotion
+
+    scene = toy_scene()
+    trainer = Trainer(scene, replace(TINY, iterations=6, deformation_model="object_rigid"), "deformation", tmp_path)
+    assert isinstance(trainer.model.deformation, ObjectMotion)
+    groups = trainer.optimizer.param_groups
+    (i,) = [k for k, g in enumerate(groups) if g["name"] == "motion"]  # per-frame se(3): the poses' lr and decay
+    assert len(groups[i]["params"]) == 1 and groups[i]["params"][0] is trainer.model.deformation.latents.weight
+    assert groups[i]["decay"] == TINY.pose_decay and trainer.base_lrs[i] == TINY.pose_lr
+    assert all(p is not trainer.model.deformation.latents.weight for g in trainer.optimizer.param_groups if g["name"] != "motion"
+               for p in g["params"])
+    for _ in range(6):
+        assert np.isfinite(trainer.step()["loss"])
+    twists = trainer.model.deformation.latents.weight
+    assert twists[scene.train_ids].abs().sum() > 0
+    trainer.write_outputs({})
+    held = int(scene.holdout_ids[0])
+    assert torch.allclose(twists[held], 0.5 * (twists[held - 1] + twists[held + 1]), atol=1e-6)
+    trainer.save(tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match="deformation model 'object_rigid', the config says neus.deformation_model 'field'"):
+        Trainer(scene, replace(TINY, iterations=6), "deformation", tmp_path).load(tmp_path / "checkpoint.pt")

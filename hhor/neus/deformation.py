@@ -1,6 +1,13 @@
-"""Deformation field (Nerfies-style SE(3) field): a per-frame latent code ``e_t`` and a point ``p`` give a twist
-``ξ = W(PE(p), e_t)``; the point is warped into the canonical frame as ``p' = exp(ξ)·p``. Models the small
-hand–object slip. Regulariser: ``L_d = mean(ρ·|div(p' − p)|²)`` with a Hutchinson estimate of the divergence.
+"""Deformation of the observed points into the canonical frame, modelling the small hand–object slip; two models
+behind one interface, ``warp(x (P, 3), frame_ids (P,) | None, gate (P,) | None) -> x' (P, 3)``:
+
+* :class:`DeformationField` (``neus.deformation_model: field``, the paper's): Nerfies-style SE(3) field, a
+  per-frame latent code ``e_t`` and a point ``p`` give a twist ``ξ = W(PE(p), e_t)``, ``p' = exp(ξ)·p``;
+* :class:`ObjectMotion` (``object_rigid``): the slip as what it physically is, one rigid motion of the object per
+  frame, ``p' = p + g(p)·(exp(ξ_t)·p − p)``, the twist ``ξ_t`` itself being the frame's code and ``g`` the
+  semantic field's object probability at ``p`` (so the hand stays put).
+
+Regulariser of both: ``L_d = mean(ρ·|div(p' − p)|²)`` with a Hutchinson estimate of the divergence.
 """
 
 from __future__ import annotations
@@ -13,7 +20,10 @@ from hhor.neus.poses import se3_apply
 
 
 class DeformationField(nn.Module):
-    """SE(3) warp field: ``forward(x (P, 3), frame_ids (P,)) -> x' (P, 3)``; the identity at init."""
+    """SE(3) warp field: ``forward(x (P, 3), frame_ids (P,), gate=None) -> x' (P, 3)``; the identity at init.
+    ``gate`` is not used (the field learns where to warp)."""
+
+    gated = False
 
     def __init__(self, n_frames: int, latent_dim: int = 10, hidden: int = 128, n_layers: int = 6, multires: int = 6):
         super().__init__()
@@ -36,9 +46,37 @@ class DeformationField(nn.Module):
             return self.latents.weight.mean(0, keepdim=True).expand(n, -1)
         return self.latents(frame_ids)
 
-    def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
         xi = self.net(torch.cat([self.encoding(x), self.latent(frame_ids, x.shape[0])], -1))
         return se3_apply(xi, x)
+
+
+class ObjectMotion(nn.Module):
+    """Per-frame rigid motion of the object, gated: ``forward(x (P, 3), frame_ids (P,), gate (P,)) -> x' (P, 3)``
+    with ``x' = x + gate·(exp(ξ_t)·x − x)``; ``ξ_t`` (6,) per frame, zero at init (the identity)."""
+
+    gated = True
+
+    def __init__(self, n_frames: int):
+        super().__init__()
+        self.latents = nn.Embedding(n_frames, 6)
+        nn.init.zeros_(self.latents.weight)
+
+    latent = DeformationField.latent
+
+    def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
+        if gate is None:
+            raise ValueError("ObjectMotion needs the gate (P,): the object probability at each point")
+        return x + gate[:, None] * (se3_apply(self.latent(frame_ids, x.shape[0]), x) - x)
+
+
+def make_deformation(model: str, n_frames: int) -> DeformationField | ObjectMotion:
+    """The deformation model named by ``neus.deformation_model`` (``field`` or ``object_rigid``)."""
+    if model == "field":
+        return DeformationField(n_frames)
+    if model == "object_rigid":
+        return ObjectMotion(n_frames)
+    raise ValueError(f"unknown deformation model {model!r}; known: field, object_rigid")
 
 
 def hutchinson_divergence(displacement, x: torch.Tensor, step: float = 1e-3) -> torch.Tensor:

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from hhor.neus.deformation import DeformationField, hutchinson_divergence
+from hhor.neus.deformation import DeformationField, ObjectMotion, hutchinson_divergence
 from hhor.neus.fields import Field
 from hhor.neus.sampler import hierarchical_samples, near_far_sphere, skip_mask, transmittance
 
@@ -43,11 +43,12 @@ class NeuSRenderer(nn.Module):
     Args:
         field: a :class:`~hhor.neus.fields.Field`.
         n_frames: number of frames (appearance / deformation codes).
-        deformation: optional :class:`~hhor.neus.deformation.DeformationField`.
+        deformation: optional :class:`~hhor.neus.deformation.DeformationField` or
+            :class:`~hhor.neus.deformation.ObjectMotion` (gated by :meth:`object_probability`).
         variance_init: initial ``v`` (NeuS: 0.3, i.e. s = 20).
     """
 
-    def __init__(self, field: Field, n_frames: int, deformation: DeformationField | None = None, variance_init: float = 0.3,
+    def __init__(self, field: Field, n_frames: int, deformation: DeformationField | ObjectMotion | None = None, variance_init: float = 0.3,
                  n_samples: int = 64, n_importance: int = 64, up_sample_steps: int = 4, skip_weight: float = 0.0,
                  eikonal_fraction: float = 1.0):
         super().__init__()
@@ -64,9 +65,22 @@ class NeuSRenderer(nn.Module):
         """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor."""
         return torch.exp(self.variance * 10.0).clamp(min=max(1e-6, float(self.s_floor)), max=1e6)
 
+    @torch.no_grad()
+    def object_probability(self, x: torch.Tensor) -> torch.Tensor:
+        """The semantic head's probability (P,) of object rather than hand at canonical points ``x`` (P, 3),
+        ``p_object / (p_hand + p_object)``: background is left out, because the head is not trained in empty space
+        (its logits there are extrapolated from the nearest surface). No gradient flows back, so gating the warp
+        with it cannot train the semantics."""
+        logits = self.field.semantic(self.field.geometry(x)[1])
+        return torch.sigmoid(logits[:, 2] - logits[:, 1])
+
     def warp(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
-        """Observation-frame points (P, 3) -> canonical (identity without a deformation field)."""
-        return x if self.deformation is None else self.deformation(x, frame_ids)
+        """Observation-frame points (P, 3) -> canonical (identity without a deformation model). A gated model's
+        gate is the object probability at the unwarped point (the slip is mm, the gate's transition wider)."""
+        if self.deformation is None:
+            return x
+        gate = self.object_probability(x) if self.deformation.gated else None
+        return self.deformation(x, frame_ids, gate)
 
     def forward(self, rays_o: torch.Tensor, rays_d: torch.Tensor, frame_ids: torch.Tensor | None, cos_anneal_ratio: float = 1.0,
                 perturb: bool = True, divergence_points: int = 0) -> dict[str, torch.Tensor]:
@@ -143,6 +157,6 @@ class NeuSRenderer(nn.Module):
         if self.deformation is not None and divergence_points > 0 and pids is not None:
             pick = torch.randint(pts.shape[0], (min(divergence_points, pts.shape[0]),), device=pts.device)
             x, ids = pts[pick].detach(), pids[pick]
-            out["divergence"] = hutchinson_divergence(lambda p: self.deformation(p, ids) - p, x)
+            out["divergence"] = hutchinson_divergence(lambda p: self.warp(p, ids) - p, x)
             out["divergence_weights"] = weights.reshape(-1)[pick].detach()
         return out

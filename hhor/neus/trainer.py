@@ -37,7 +37,7 @@ from tqdm import tqdm
 from hhor.config import NeusConfig
 from hhor.neus import losses
 from hhor.neus.data import Scene, load_scene, pixel_rays, sphere_footprint
-from hhor.neus.deformation import DeformationField
+from hhor.neus.deformation import ObjectMotion, make_deformation
 from hhor.neus.fields import make_field
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.poses import PoseRefinement
@@ -113,16 +113,20 @@ class Trainer:
         self.device = pick_device(cfg.device)
         n = len(scene.images)
         field = make_field(cfg.backend, grid_resolution=cfg.grid_resolution)
-        deformation = DeformationField(n) if self.variant.deformation else None
+        deformation = make_deformation(cfg.deformation_model, n) if self.variant.deformation else None
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
                                   eikonal_fraction=cfg.eikonal_fraction).to(self.device)
         self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
         grid_params = [p for name, p in self.model.named_parameters() if name.endswith("grid.table")]
-        grid_ids = {id(p) for p in grid_params}
-        groups = [{"params": [p for p in self.model.parameters() if id(p) not in grid_ids], "lr": cfg.lr, "name": "net"}]
+        # the object's per-frame twists (object_rigid) are per-frame se(3) like the pose corrections: same lr and decay
+        motion_params = list(deformation.parameters()) if isinstance(deformation, ObjectMotion) else []
+        own_group = {id(p) for p in grid_params + motion_params}
+        groups = [{"params": [p for p in self.model.parameters() if id(p) not in own_group], "lr": cfg.lr, "name": "net"}]
         if grid_params:
             groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid", "row_sparse": True})
+        if motion_params:
+            groups.append({"params": motion_params, "lr": cfg.pose_lr, "name": "motion", "decay": cfg.pose_decay})
         if self.poses is not None:
             groups.append({"params": list(self.poses.parameters()), "lr": cfg.pose_lr, "name": "pose", "decay": cfg.pose_decay})
         self.optimizer = RowSparseAdam(groups, betas=(0.9, 0.99), eps=1e-15)
@@ -151,7 +155,7 @@ class Trainer:
             group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
-        if self.model.deformation is not None and self.cfg.deformation_anneal:
+        if self.cfg.deformation_anneal and hasattr(self.model.deformation, "encoding"):
             # Nerfies: the warp's encoding goes coarse-to-fine too, so early warps stay smooth (near-rigid)
             self.model.deformation.encoding.progress = p
         self._set_s_floor()
@@ -239,7 +243,7 @@ class Trainer:
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
                 "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
-                "grid_resolution": self.cfg.grid_resolution}
+                "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model}
 
     def save(self, path: str | Path) -> None:
         """Atomic checkpoint write (temporary file, then rename)."""
@@ -256,12 +260,16 @@ class Trainer:
         if self.cfg.backend == "grid" and resolution != self.cfg.grid_resolution:
             raise ValueError(f"checkpoint {path} has a grid of resolution {resolution}, the config says neus.grid_resolution "
                              f"{self.cfg.grid_resolution}: delete the checkpoint to train afresh, or set it back")
+        model = state.get("deformation_model", self.cfg.deformation_model)  # older checkpoints: not recorded
+        if self.model.deformation is not None and model != self.cfg.deformation_model:
+            raise ValueError(f"checkpoint {path} has deformation model {model!r}, the config says neus.deformation_model "
+                             f"{self.cfg.deformation_model!r}: delete the checkpoint to train afresh, or set it back")
         self.model.load_state_dict(state["model"])
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
         self.optimizer.load_state_dict(state["optimizer"])
         for group in self.optimizer.param_groups:  # the config's decay, not the checkpoint's (lr: _set_schedules)
-            group["decay"] = self.cfg.pose_decay if group["name"] == "pose" else 0.0
+            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") else 0.0
         self.sampler.load_state_dict(state["sampler"])
         self.iteration = int(state["iteration"])
         self._set_s_floor()
@@ -349,7 +357,8 @@ def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
     n = state["model"]["appearance.weight"].shape[0]
     empty = Scene(torch.zeros(n, 1, 1, 3, dtype=torch.uint8), torch.zeros(n, 1, 1, dtype=torch.uint8), torch.eye(3),
                   torch.eye(4).expand(n, 4, 4).clone(), state["scale_mat"], np.arange(n), np.arange(0))
-    trainer = Trainer(empty, replace(cfg, backend=state["backend"]), state["variant"], Path(checkpoint).parent)
+    cfg = replace(cfg, backend=state["backend"], deformation_model=state.get("deformation_model", cfg.deformation_model))
+    trainer = Trainer(empty, cfg, state["variant"], Path(checkpoint).parent)
     trainer.load(checkpoint)
     return trainer
 

@@ -127,6 +127,7 @@ properties:
       weight_eikonal: {type: number, minimum: 0}
       weight_semantic: {type: number, minimum: 0}
       weight_deformation: {type: number, minimum: 0}
+      deformation_model: {enum: [field, object_rigid]}
       deformation_anneal: {type: boolean}
       holdout_every: {type: integer, minimum: 0}
       train_interpolated: {type: boolean}
