@@ -19,16 +19,32 @@ from hhor.neus.encodings import FrequencyEncoding
 from hhor.neus.poses import se3_apply
 
 
-class DeformationField(nn.Module):
+class FrameCodes(nn.Module):
+    """One code per frame, ``latents`` (N, D), initialised N(0, std²) (std 0: zeros)."""
+
+    def __init__(self, n_frames: int, dim: int, std: float):
+        super().__init__()
+        self.latents = nn.Embedding(n_frames, dim)
+        if std > 0:
+            nn.init.normal_(self.latents.weight, std=std)
+        else:
+            nn.init.zeros_(self.latents.weight)
+
+    def latent(self, frame_ids: torch.Tensor | None, n: int) -> torch.Tensor:
+        """Codes (n, D) of ``frame_ids`` (n,); None: the mean code (frames never trained on, e.g. held-out)."""
+        if frame_ids is None:
+            return self.latents.weight.mean(0, keepdim=True).expand(n, -1)
+        return self.latents(frame_ids)
+
+
+class DeformationField(FrameCodes):
     """SE(3) warp field: ``forward(x (P, 3), frame_ids (P,), gate=None) -> x' (P, 3)``; the identity at init.
     ``gate`` is not used (the field learns where to warp)."""
 
     gated = False
 
     def __init__(self, n_frames: int, latent_dim: int = 10, hidden: int = 128, n_layers: int = 6, multires: int = 6):
-        super().__init__()
-        self.latents = nn.Embedding(n_frames, latent_dim)
-        nn.init.normal_(self.latents.weight, std=0.01)
+        super().__init__(n_frames, latent_dim, std=0.01)
         self.encoding = FrequencyEncoding(3, multires)
         layers: list[nn.Module] = []
         d = self.encoding.out_dim + latent_dim
@@ -40,29 +56,19 @@ class DeformationField(nn.Module):
         nn.init.zeros_(out.bias)
         self.net = nn.Sequential(*layers, out)
 
-    def latent(self, frame_ids: torch.Tensor | None, n: int) -> torch.Tensor:
-        """Codes of ``frame_ids`` (P,); None: the mean code (frames never trained on, e.g. held-out)."""
-        if frame_ids is None:
-            return self.latents.weight.mean(0, keepdim=True).expand(n, -1)
-        return self.latents(frame_ids)
-
     def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
         xi = self.net(torch.cat([self.encoding(x), self.latent(frame_ids, x.shape[0])], -1))
         return se3_apply(xi, x)
 
 
-class ObjectMotion(nn.Module):
+class ObjectMotion(FrameCodes):
     """Per-frame rigid motion of the object, gated: ``forward(x (P, 3), frame_ids (P,), gate (P,)) -> x' (P, 3)``
-    with ``x' = x + gate·(exp(ξ_t)·x − x)``; ``ξ_t`` (6,) per frame, zero at init (the identity)."""
+    with ``x' = x + gate·(exp(ξ_t)·x − x)``; the codes are the twists ``ξ_t`` (N, 6), zero at init (the identity)."""
 
     gated = True
 
     def __init__(self, n_frames: int):
-        super().__init__()
-        self.latents = nn.Embedding(n_frames, 6)
-        nn.init.zeros_(self.latents.weight)
-
-    latent = DeformationField.latent
+        super().__init__(n_frames, 6, std=0.0)
 
     def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
         if gate is None:
