@@ -36,6 +36,9 @@ class FrameCodes(nn.Module):
             return self.latents.weight.mean(0, keepdim=True).expand(n, -1)
         return self.latents(frame_ids)
 
+    def set_progress(self, progress: float | None) -> None:
+        """Training progress in [0, 1] for coarse-to-fine annealing (None: off); codes alone have nothing to anneal."""
+
 
 class DeformationField(FrameCodes):
     """SE(3) warp field: ``forward(x (P, 3), frame_ids (P,), gate=None) -> x' (P, 3)``; the identity at init.
@@ -55,6 +58,10 @@ class DeformationField(FrameCodes):
         nn.init.uniform_(out.weight, -1e-4, 1e-4)
         nn.init.zeros_(out.bias)
         self.net = nn.Sequential(*layers, out)
+
+    def set_progress(self, progress: float | None) -> None:
+        """Nerfies: the warp's encoding goes coarse-to-fine (BARF weights of ``progress``), so early warps stay smooth."""
+        self.encoding.progress = progress
 
     def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
         xi = self.net(torch.cat([self.encoding(x), self.latent(frame_ids, x.shape[0])], -1))

@@ -155,9 +155,8 @@ class Trainer:
             group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
-        if self.cfg.deformation_anneal and hasattr(self.model.deformation, "encoding"):
-            # Nerfies: the warp's encoding goes coarse-to-fine too, so early warps stay smooth (near-rigid)
-            self.model.deformation.encoding.progress = p
+        if self.model.deformation is not None and self.cfg.deformation_anneal:
+            self.model.deformation.set_progress(p)
         self._set_s_floor()
         return min(1.0, p / self.cfg.cos_anneal) if self.cfg.cos_anneal > 0 else 1.0
 
