@@ -117,8 +117,9 @@ neus:
   weight_eikonal: 0.1
   weight_semantic: 0.1
   weight_deformation: 10.0
-  deformation_model: field  # field: the paper's per-point SE(3) field; object_rigid: one rigid motion of the object per
-                         # frame, gated by the semantic head's object probability (hhor.neus.deformation)
+  deformation_model: object_rigid  # object_rigid: one rigid motion of the object per frame, gated by the semantic head's
+                         # object probability (hhor.neus.deformation); field: the paper's per-point SE(3) field.
+                         # object_rigid gave the lower table1 Chamfer (14 objects, 0.0158 vs 0.0179; README)
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)

@@ -136,7 +136,7 @@ class NeusConfig:
     weight_eikonal: float = 0.1
     weight_semantic: float = 0.1
     weight_deformation: float = 10.0
-    deformation_model: Literal["field", "object_rigid"] = "field"  # field: the paper's SE(3) field; object_rigid: one gated rigid motion per frame
+    deformation_model: Literal["field", "object_rigid"] = "object_rigid"  # object_rigid: one gated rigid motion per frame; field: the paper's SE(3) field
     deformation_anneal: bool = True  # coarse-to-fine frequencies of the deformation field's encoding (Nerfies)
     holdout_every: int = 10
     train_interpolated: bool = False  # tracked cameras: keep the frames whose camera was interpolated (see hhor.neus.data)

@@ -495,7 +495,7 @@ def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
     """With ``deformation_anneal`` the warp's frequency bands follow BARF weights of the training progress."""
     from hhor.neus.encodings import barf_weights
 
-    trainer = Trainer(toy_scene(), replace(TINY, iterations=100), "deformation", tmp_path)
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_model="field"), "deformation", tmp_path)
     trainer.iteration = 10
     trainer._set_schedules()
     enc = trainer.model.deformation.encoding
@@ -504,7 +504,8 @@ def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
     bands = enc(x)[:, 3:].reshape(5, enc.n_frequencies, 6)  # (P, L, sin xyz + cos xyz)
     w = barf_weights(0.1, enc.n_frequencies)
     assert torch.allclose(bands[:, w == 0], torch.zeros(1)) and (bands[:, 0].abs() > 0).any()
-    off = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_anneal=False), "deformation", tmp_path / "off")
+    off = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_model="field", deformation_anneal=False),
+                  "deformation", tmp_path / "off")
     off.iteration = 10
     off._set_schedules()
     assert off.model.deformation.encoding.progress is None
@@ -660,4 +661,5 @@ def test_object_rigid_deformation_model_trains_and_fills_held_out_codes(tmp_path
     assert torch.allclose(twists[held], 0.5 * (twists[held - 1] + twists[held + 1]), atol=1e-6)
     trainer.save(tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match="deformation model 'object_rigid', the config says neus.deformation_model 'field'"):
-        Trainer(scene, replace(TINY, iterations=6), "deformation", tmp_path).load(tmp_path / "checkpoint.pt")
+        field = Trainer(scene, replace(TINY, iterations=6, deformation_model="field"), "deformation", tmp_path)
+        field.load(tmp_path / "checkpoint.pt")

@@ -22,6 +22,6 @@ rule synthesize_capture:
         "logs/synthesize_capture/{syn}.log",
     benchmark:
         "benchmarks/synthesize_capture/{syn}.tsv"
-    threads: 2
+    threads: 1
     script:
         "../scripts/synthesize_capture.py"

@@ -73,7 +73,7 @@ rule train_neus:
         "logs/train_neus/{obj}_{variant}.log",
     benchmark:
         "benchmarks/train_neus/{obj}_{variant}.tsv"
-    threads: 2
+    threads: 1  # two one-thread trainings on 2 cores: the table in 1 h 54 min instead of 3 h 21 min (README)
     resources:
         gpu=1,
     script:
@@ -92,6 +92,6 @@ rule extract_mesh:
         neus=params_of("neus"),
     log:
         "logs/extract_mesh/{obj}_{variant}.log",
-    threads: 2
+    threads: 1
     script:
         "../scripts/extract_mesh.py"
