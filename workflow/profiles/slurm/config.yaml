@@ -9,7 +9,7 @@ default-resources:
   slurm_partition: "cpu"
   runtime: 120
   mem_mb: 8000
-  cpus_per_task: 2
+# No cpus_per_task: the plugin then asks SLURM for each rule's `threads` (1 for most rules, 2 for fit_hand).
 set-resources:
   train_neus:
     slurm_partition: "gpu"
