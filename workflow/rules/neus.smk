@@ -73,7 +73,7 @@ rule train_neus:
         "logs/train_neus/{obj}_{variant}.log",
     benchmark:
         "benchmarks/train_neus/{obj}_{variant}.tsv"
-    threads: 1  # two one-thread trainings on 2 cores: the table in 1 h 54 min instead of 3 h 21 min (README)
+    threads: 1  # two one-thread vanilla trainings side by side: 5.1 min each; one two-thread alone: 4.0 min (README)
     resources:
         gpu=1,
     script:
