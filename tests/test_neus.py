@@ -12,7 +12,7 @@ import trimesh
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance
 from hhor.neus.data import load_scene, load_training_views, pixel_rays, sphere_footprint, toy_scene, write_cameras
-from hhor.neus.encodings import barf_weights
+from hhor.neus.encodings import MultiResGrid, barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
@@ -74,7 +74,8 @@ def test_finite_difference_gradient_matches_autograd():
 
 def test_grid_matches_grid_sample_and_analytic_gradient_matches_autograd():
     """One-gather trilinear = ``F.grid_sample`` (border, align_corners); closed-form ∇f and its parameter gradient
-    (what the eikonal term back-propagates) = autograd's, also with BARF-annealed levels."""
+    (what the eikonal term back-propagates) = autograd's (double backward through the PyTorch formulation), also
+    with BARF-annealed levels."""
     torch.manual_seed(0)
     field = make_field("grid", grid_resolution=32, n_levels=4, features=2, base_resolution=8).double()
     for p in field.parameters():
@@ -83,19 +84,55 @@ def test_grid_matches_grid_sample_and_analytic_gradient_matches_autograd():
     x = torch.rand(300, 3, dtype=torch.float64) * 2.4 - 1.2  # some outside the cube: border clamping
     ref = torch.cat([torch.nn.functional.grid_sample(grid.level(l), x.reshape(1, -1, 1, 1, 3), mode="bilinear", padding_mode="border",
                                                      align_corners=True).reshape(2, -1).T for l in range(4)], -1)
-    assert torch.allclose(grid(x), ref, atol=1e-12)
+    for fused in (True, False):
+        grid.fused_cpu = fused
+        assert torch.allclose(grid(x), ref, atol=1e-12)
     for progress in (None, 0.3):
         field.set_progress(progress)
+        grid.fused_cpu = True
         sdf, feat, g = field.geometry_with_gradient(x)
+        grid.fused_cpu = False  # the fused kernels are differentiable once: the reference needs the torch ops
         sdf_ad, feat_ad, g_ad = sdf_with_gradient(field.geometry, x, "autograd")
         assert torch.allclose(sdf, sdf_ad) and torch.allclose(feat, feat_ad) and torch.allclose(g, g_ad, atol=1e-10)
         eik = lambda grad: ((grad.norm(dim=-1) - 1) ** 2).sum()
         params = [grid.table, field.sdf_net[0].weight]
+        grid.fused_cpu = True
+        sdf, feat, g = field.geometry_with_gradient(x)
         for a, b in zip(torch.autograd.grad(eik(g), params), torch.autograd.grad(eik(g_ad), params)):
             assert torch.allclose(a.to_dense(), b.to_dense(), atol=1e-9)
 
 
-def test_row_sparse_adam_is_adam_on_touched_rows():
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_fused_cpu_grid_matches_torch_formulation(dtype):
+    """The numba kernels (features, Jacobian, and the gradients of both to the table and to the points) = the
+    PyTorch formulation's autograd, with annealed levels; the table's gradient comes with sorted unique rows."""
+    torch.manual_seed(0)
+    grid = MultiResGrid(n_levels=4, features=2, base_resolution=4, finest_resolution=12).to(dtype)
+    grid.table.data.normal_()
+    x0 = torch.rand(400, 3, dtype=dtype) * 2.4 - 1.2
+    g_feat, g_jac = torch.randn(400, 8, dtype=dtype), torch.randn(400, 8, 3, dtype=dtype)
+    tol = 1e-10 if dtype == torch.float64 else 1e-3
+    for progress in (None, 0.2):  # 0.2: levels 0, 1 on, 2 partly, 3 off
+        grid.progress = progress
+        out = {}
+        for fused in (True, False):
+            grid.fused_cpu = fused
+            x = x0.clone().requires_grad_(True)
+            feat, jac = grid(x, jacobian=True)
+            gt, gx = torch.autograd.grad((feat * g_feat).sum() + (jac * g_jac).sum(), [grid.table, x])
+            out[fused] = feat, jac, gt, gx, grid(x0)
+        rows = out[True][2]._indices()[0]
+        assert torch.all(rows[1:] > rows[:-1])
+        for a, b in zip(out[True], out[False]):
+            a, b = (t.to_dense() if t.is_sparse else t for t in (a, b))
+            assert torch.allclose(a, b, rtol=tol, atol=tol * float(b.detach().abs().max()))
+        if progress is not None:
+            assert torch.all(out[True][0][:, 6:] == 0)  # level 3 is off: zero features
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_row_sparse_adam_is_adam_on_touched_rows(fused, monkeypatch):
+    monkeypatch.setattr(RowSparseAdam, "fused_cpu", fused)  # the numba kernel and the torch ops
     torch.manual_seed(0)
     ref, dense, sparse = (torch.nn.Parameter(torch.ones(20, 3)) for _ in range(3))
     opts = [torch.optim.Adam([ref], lr=0.1, betas=(0.9, 0.99), eps=1e-15), RowSparseAdam([dense], lr=0.1),
@@ -493,7 +530,7 @@ def test_weighted_losses_against_direct_formulas():
 
 def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
     """With ``deformation_anneal`` the warp's frequency bands follow BARF weights of the training progress."""
-    from hhor.neus.encodings import barf_weights
+    from hhor.neus.encodings import MultiResGrid, barf_weights
 
     trainer = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_model="field"), "deformation", tmp_path)
     trainer.iteration = 10

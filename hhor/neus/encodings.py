@@ -13,6 +13,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from hhor.neus.trilinear import TrilinearCPU
+
 
 def barf_weights(progress: float, n_bands: int) -> torch.Tensor:
     """BARF coarse-to-fine weights ``w_k = (1 − cos(clamp(α − k, 0, 1)·π)) / 2`` with ``α = 2·progress·L``.
@@ -83,6 +85,9 @@ class MultiResGrid(nn.Module):
         self.features = features
         self.n_levels = n_levels
         self.progress: float | None = None
+        self._scratch: tuple[np.ndarray, np.ndarray] | None = None  # the fused kernels' gradient accumulator
+
+    fused_cpu = True  # on CPU, the numba kernels of :mod:`hhor.neus.trilinear` (False: the PyTorch formulation)
 
     @property
     def out_dim(self) -> int:
@@ -106,6 +111,8 @@ class MultiResGrid(nn.Module):
     def forward(self, x: torch.Tensor, jacobian: bool = False):
         w = self.level_weights()
         L = max(i for i, v in enumerate(w) if v > 0) + 1  # BARF weights rise coarse to fine: active levels are a prefix
+        if self.fused_cpu and x.device.type == "cpu":
+            return self._forward_cpu(x, w[:L], jacobian)
         P, Fd = x.shape[0], self.features
         res = self._res[:L]
         scale = (res - 1).to(x.dtype) * 0.5  # d(vertex units)/dx
@@ -141,3 +148,12 @@ class MultiResGrid(nn.Module):
             feat = torch.cat([feat, x.new_zeros(P, (self.n_levels - L) * Fd)], -1)
             jac = torch.cat([jac, x.new_zeros(P, (self.n_levels - L) * Fd, 3)], 1)
         return feat, jac
+
+    def _forward_cpu(self, x: torch.Tensor, weights: list[float], jacobian: bool):
+        """:meth:`forward` by the fused CPU kernels (same values; the table's gradient comes coalesced)."""
+        L = len(weights)
+        table = self.table
+        if self._scratch is None or self._scratch[0].shape != tuple(table.shape) or self._scratch[0].dtype != table.detach().numpy().dtype:
+            self._scratch = (np.zeros(tuple(table.shape), table.detach().numpy().dtype), np.zeros(table.shape[0], np.bool_))
+        res, off = np.array(self.resolutions[:L], np.int64), np.array(self.offsets[:L], np.int64)
+        return TrilinearCPU.apply(x, table, res, off, np.array(weights, np.float64), self.n_levels, jacobian, self._scratch)

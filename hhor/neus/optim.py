@@ -5,12 +5,33 @@ A grid table (N, F) gets a gradient only on the vertices that some sample's tril
 Adam step would still read and write all N rows (and keep moving untouched rows by their decaying momentum). Here a
 group with ``row_sparse=True`` updates only the rows with a non-zero gradient, each with its own step count for the
 bias correction, so a row first touched late starts like a fresh Adam. Other groups are plain Adam (same formula). A sparse COO gradient (``F.embedding(..., sparse=True)``, uncoalesced)
-is summed into a scratch table row by row, so a step costs O(rows read), not O(table size).
+is summed into a scratch table row by row, so a step costs O(rows read), not O(table size); one whose rows are
+already unique and sorted (the fused CPU grid's, :mod:`hhor.neus.trilinear`) is used as it is.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True)
+def _adam_rows(p, state, rows, g, lr, b1, b2, eps):
+    """The row-sparse update of :class:`RowSparseAdam` on CPU, in place: ``p`` (N, F), ``state`` (N, 2F + 1)
+    [m | v | step], unique ``rows`` (K,) with gradients ``g`` (K, F)."""
+    Fd = p.shape[1]
+    l1, l2 = np.log(b1), np.log(b2)
+    for i in prange(rows.shape[0]):
+        row = rows[i]
+        k = state[row, 2 * Fd] + 1.0
+        state[row, 2 * Fd] = k
+        c1, c2 = 1.0 - np.exp(k * l1), 1.0 - np.exp(k * l2)  # 1 − βᵏ
+        for f in range(Fd):
+            m = b1 * state[row, f] + (1.0 - b1) * g[i, f]
+            v = b2 * state[row, Fd + f] + (1.0 - b2) * g[i, f] * g[i, f]
+            state[row, f], state[row, Fd + f] = m, v
+            p[row, f] -= lr * (m / c1) / (np.sqrt(v / c2) + eps)
 
 
 class RowSparseAdam(torch.optim.Optimizer):
@@ -20,6 +41,8 @@ class RowSparseAdam(torch.optim.Optimizer):
     ``p ← p − lr · (m / (1−β₁ᵏ)) / (sqrt(v / (1−β₂ᵏ)) + ε)``. A dense group's ``decay`` ``λ`` first shrinks
     the parameter, ``p ← (1 − lr·λ) p`` (AdamW's decoupled weight decay; 0: off).
     """
+
+    fused_cpu = True  # row-sparse groups on CPU: the numba kernel ``_adam_rows`` (False: the same update in torch ops)
 
     def __init__(self, params, lr: float = 1e-3, betas=(0.9, 0.99), eps: float = 1e-15):
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps, "row_sparse": False, "decay": 0.0})
@@ -35,10 +58,12 @@ class RowSparseAdam(torch.optim.Optimizer):
         if not g.is_sparse:
             rows = g.ne(0).any(dim=1).nonzero()[:, 0]
             return rows, g.index_select(0, rows)
+        ind, val = g._indices()[0], g._values().reshape(-1, p.shape[1])
+        if ind.numel() < 2 or bool((ind[1:] > ind[:-1]).all()):  # already coalesced (the fused grid's): rows unique
+            return ind, val
         if id(p) not in self._scratch:
             self._scratch[id(p)] = (torch.zeros_like(p), torch.zeros(p.shape[0], dtype=torch.bool, device=p.device))
         acc, touched = self._scratch[id(p)]
-        ind, val = g._indices()[0], g._values().reshape(-1, p.shape[1])
         acc.index_add_(0, ind, val)
         touched[ind] = True
         rows = touched.nonzero()[:, 0]
@@ -65,6 +90,9 @@ class RowSparseAdam(torch.optim.Optimizer):
                     rows, gr = self._touched_rows(p, g)
                     if rows.numel() == 0:
                         continue
+                    if self.fused_cpu and p.device.type == "cpu" and p.is_contiguous():
+                        _adam_rows(p.numpy(), state["rows"].numpy(), rows.numpy(), gr.contiguous().numpy(), lr, b1, b2, eps)
+                        continue
                     Fd = p.shape[1]
                     st = state["rows"].index_select(0, rows)
                     mr, vr, kr = st[:, :Fd], st[:, Fd:2 * Fd], st[:, 2 * Fd:]
@@ -73,7 +101,7 @@ class RowSparseAdam(torch.optim.Optimizer):
                     kr.add_(1.0)
                     state["rows"].index_copy_(0, rows, st)
                     denom = (vr / (1 - b2**kr)).sqrt_().add_(eps)
-                    p.index_add_(0, rows, mr / (1 - b1**kr) / denom, alpha=-lr)
+                    p[rows] = p.index_select(0, rows).add_(mr / (1 - b1**kr) / denom, alpha=-lr)  # rows are unique
                     continue
                 if not state:
                     state["exp_avg"] = torch.zeros_like(p)
