@@ -130,6 +130,16 @@ def test_fused_cpu_grid_matches_torch_formulation(dtype):
             assert torch.all(out[True][0][:, 6:] == 0)  # level 3 is off: zero features
 
 
+def test_fused_cpu_grid_reads_nan_points_as_nan_inside_the_table():
+    """A diverged training's NaN points give NaN features (and gradients), not reads or writes outside the table."""
+    grid = MultiResGrid(n_levels=2, features=2, base_resolution=4, finest_resolution=8)
+    x = torch.tensor([[float("nan"), 0.0, 0.0], [0.1, float("inf"), -float("inf")], [0.2, 0.3, 0.4]], requires_grad=True)
+    feat, jac = grid(x, jacobian=True)
+    assert torch.isnan(feat[0]).all() and torch.isfinite(feat[1:]).all()
+    gt, gx = torch.autograd.grad(feat.sum() + jac.sum(), [grid.table, x])
+    assert gt._indices().max() < grid.table.shape[0] and torch.isfinite(gx[2]).all()
+
+
 @pytest.mark.parametrize("fused", [True, False])
 def test_row_sparse_adam_is_adam_on_touched_rows(fused, monkeypatch):
     monkeypatch.setattr(RowSparseAdam, "fused_cpu", fused)  # the numba kernel and the torch ops

@@ -27,11 +27,20 @@ from torch.autograd.function import once_differentiable
 
 @njit(inline="always", cache=True)
 def _axis(xk, r):
-    """Cell index, fraction and slope d(pos)/dx of one coordinate at a level of resolution ``r``."""
+    """Cell index, fraction and slope d(pos)/dx of one coordinate at a level of resolution ``r``. A NaN coordinate
+    reads cell 0 with a NaN fraction (NaN features, as a diverged training should see), never outside the table."""
     scale = (r - 1) * 0.5
     pos = (xk + 1.0) * scale
-    i0 = min(max(np.floor(pos), 0.0), r - 2.0)
-    t = min(max(pos - i0, 0.0), 1.0)
+    i0 = np.floor(pos)
+    if not i0 >= 0.0:  # also NaN
+        i0 = 0.0
+    if i0 > r - 2.0:
+        i0 = r - 2.0
+    t = pos - i0
+    if t < 0.0:
+        t = 0.0
+    elif t > 1.0:
+        t = 1.0
     slope = scale if (pos > 0.0 and pos < r - 1.0) else 0.0
     return int(i0), t, slope
 
