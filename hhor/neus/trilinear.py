@@ -45,6 +45,16 @@ def _axis(xk, r):
     return int(i0), t, slope
 
 
+@njit(inline="always", cache=True)
+def _cell(x, p, r, first_row):
+    """Point ``p``'s cell at a level of resolution ``r`` whose rows start at ``first_row``: the row of its corner
+    (0, 0, 0), fractions (tx, ty, tz) and slopes (sx, sy, sz)."""
+    ix, tx, sx = _axis(x[p, 0], r)
+    iy, ty, sy = _axis(x[p, 1], r)
+    iz, tz, sz = _axis(x[p, 2], r)
+    return first_row + (iz * r + iy) * r + ix, tx, ty, tz, sx, sy, sz
+
+
 @njit(parallel=True, cache=True)
 def _forward(x, table, res, off, lw, jacobian, feat, jac):
     """feat (P, G) [and jac (P, G, 3)] of the active levels ``len(res)``; outputs zero-initialised."""
@@ -52,10 +62,7 @@ def _forward(x, table, res, off, lw, jacobian, feat, jac):
     for p in prange(P):
         for level in range(res.shape[0]):
             r = res[level]
-            ix, tx, sx = _axis(x[p, 0], r)
-            iy, ty, sy = _axis(x[p, 1], r)
-            iz, tz, sz = _axis(x[p, 2], r)
-            base = off[level] + (iz * r + iy) * r + ix
+            base, tx, ty, tz, sx, sy, sz = _cell(x, p, r, off[level])
             w = lw[level]
             for f in range(Fd):
                 s = s0 = s1 = s2 = 0.0
@@ -85,10 +92,7 @@ def _backward_table(x, res, off, lw, order, gfeat, gjac, has_jac, acc, touched):
         r = res[level]
         w = lw[level]
         for p in range(P):
-            ix, tx, sx = _axis(x[p, 0], r)
-            iy, ty, sy = _axis(x[p, 1], r)
-            iz, tz, sz = _axis(x[p, 2], r)
-            base = off[level] + (iz * r + iy) * r + ix
+            base, tx, ty, tz, sx, sy, sz = _cell(x, p, r, off[level])
             for c in range(8):
                 cx, cy, cz = c & 1, (c >> 1) & 1, c >> 2
                 vx, vy, vz = (tx if cx else 1.0 - tx), (ty if cy else 1.0 - ty), (tz if cz else 1.0 - tz)
@@ -140,10 +144,7 @@ def _backward_x(x, table, res, off, lw, gfeat, gjac, has_jac, gx):
         g0 = g1 = g2 = 0.0
         for level in range(res.shape[0]):
             r = res[level]
-            ix, tx, sx = _axis(x[p, 0], r)
-            iy, ty, sy = _axis(x[p, 1], r)
-            iz, tz, sz = _axis(x[p, 2], r)
-            base = off[level] + (iz * r + iy) * r + ix
+            base, tx, ty, tz, sx, sy, sz = _cell(x, p, r, off[level])
             w = lw[level]
             for c in range(8):
                 cx, cy, cz = c & 1, (c >> 1) & 1, c >> 2
