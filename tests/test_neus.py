@@ -332,6 +332,13 @@ def test_sample_skipping_changes_renders_little(tmp_path):
     assert (skipped["rgb"] - full["rgb"]).abs().max() < 0.02 and (skipped["opacity"] - full["opacity"]).abs().max() < 0.02
 
 
+def test_progress_into_a_log_file_is_not_redrawn_every_iteration(tmp_path, capsys):
+    """Into a log (stderr not a terminal) the bar is drawn at start, end and every 30 s, not once per iteration."""
+    _tiny_trainer(tmp_path, "vanilla", iterations=12).train()
+    err = capsys.readouterr().err
+    assert "12/12" in err and err.count("neus vanilla") <= 4, err
+
+
 def test_resume_continues_iteration_count(tmp_path):
     trainer = _tiny_trainer(tmp_path, "camera", iterations=10)
     trainer.train(iterations=5, progress_bar=False)

@@ -230,7 +230,7 @@ class Trainer:
         while self.iteration < target:
             stats = self.step()
             bar.update(1)
-            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}")
+            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", refresh=False)  # drawn at update's pace
             if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == target:
                 self.save(ckpt)
         bar.close()
