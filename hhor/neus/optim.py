@@ -91,7 +91,7 @@ class RowSparseAdam(torch.optim.Optimizer):
                     if rows.numel() == 0:
                         continue
                     if self.fused_cpu and p.device.type == "cpu" and p.is_contiguous():
-                        _adam_rows(p.numpy(), state["rows"].numpy(), rows.numpy(), gr.contiguous().numpy(), lr, b1, b2, eps)
+                        _adam_rows(p.detach().numpy(), state["rows"].numpy(), rows.numpy(), gr.detach().contiguous().numpy(), lr, b1, b2, eps)
                         continue
                     Fd = p.shape[1]
                     st = state["rows"].index_select(0, rows)
