@@ -151,9 +151,8 @@ class MultiResGrid(nn.Module):
 
     def _forward_cpu(self, x: torch.Tensor, weights: list[float], jacobian: bool):
         """:meth:`forward` by the fused CPU kernels (same values; the table's gradient comes coalesced)."""
-        L = len(weights)
-        table = self.table
-        if self._scratch is None or self._scratch[0].shape != tuple(table.shape) or self._scratch[0].dtype != table.detach().numpy().dtype:
-            self._scratch = (np.zeros(tuple(table.shape), table.detach().numpy().dtype), np.zeros(table.shape[0], np.bool_))
+        L, table = len(weights), self.table.detach().numpy()
+        if self._scratch is None or self._scratch[0].shape != table.shape or self._scratch[0].dtype != table.dtype:
+            self._scratch = (np.zeros_like(table), np.zeros(table.shape[0], np.bool_))
         res, off = np.array(self.resolutions[:L], np.int64), np.array(self.offsets[:L], np.int64)
-        return TrilinearCPU.apply(x, table, res, off, np.array(weights, np.float64), self.n_levels, jacobian, self._scratch)
+        return TrilinearCPU.apply(x, self.table, res, off, np.array(weights, np.float64), self.n_levels, jacobian, self._scratch)
