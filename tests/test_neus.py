@@ -547,8 +547,6 @@ def test_weighted_losses_against_direct_formulas():
 
 def test_deformation_encoding_goes_coarse_to_fine(tmp_path):
     """With ``deformation_anneal`` the warp's frequency bands follow BARF weights of the training progress."""
-    from hhor.neus.encodings import MultiResGrid, barf_weights
-
     trainer = Trainer(toy_scene(), replace(TINY, iterations=100, deformation_model="field"), "deformation", tmp_path)
     trainer.iteration = 10
     trainer._set_schedules()
