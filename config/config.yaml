@@ -105,6 +105,9 @@ neus:
                         # the corrections on exact cameras (README, camera step); 10 or more held back 3° corrections
   pose_start: 0.0       # fraction of iterations before which the corrections stay 0; 0.3 kept exact cameras from
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (README, camera step)
+  fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
+                        # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
+                        # hand-canonical frame (README, camera step)
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)

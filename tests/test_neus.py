@@ -16,7 +16,7 @@ from hhor.neus.encodings import MultiResGrid, barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
-from hhor.neus.poses import se3_apply, se3_exp, skew
+from hhor.neus.poses import PoseRefinement, adjoint, se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
 from hhor.neus.trainer import Trainer, interpolate_frames, s_floor
@@ -629,6 +629,76 @@ def test_pose_corrections_stay_zero_until_pose_start(tmp_path):
     assert torch.count_nonzero(trainer.poses.xi) == 0
     trainer.step()  # progress 0.5: the corrections start
     assert torch.count_nonzero(trainer.poses.xi) > 0
+
+
+def _world_twists(c2w: torch.Tensor, xi: torch.Tensor) -> np.ndarray:
+    """``η_t = log(c2w_t·exp(ξ_t)·c2w_t⁻¹)`` (N, 6) by the matrix logarithm (an independent check of the adjoint)."""
+    from scipy.linalg import logm
+
+    T = (c2w @ se3_exp(xi) @ torch.linalg.inv(c2w)).double().numpy()
+    L = np.stack([logm(t).real for t in T])
+    return np.concatenate([np.stack([L[:, 2, 1], L[:, 0, 2], L[:, 1, 0]], 1), L[:, :3, 3]], 1)
+
+
+def test_adjoint_conjugates_twists():
+    g = torch.Generator().manual_seed(3)
+    T, xi = se3_exp(torch.randn(5, 6, generator=g)), 0.2 * torch.randn(5, 6, generator=g)
+    assert torch.allclose(T @ se3_exp(xi) @ torch.linalg.inv(T), se3_exp((adjoint(T) @ xi[..., None])[..., 0]), atol=1e-5)
+
+
+def test_pose_corrections_lose_their_common_world_motion():
+    """Corrections made of one world motion G common to all cameras plus per-frame parts: the projection removes
+    G (the mean world twist of the chosen frames becomes 0, to first order in ξ), keeps the per-frame parts, and
+    leaves the other frames' corrections alone."""
+    g = torch.Generator().manual_seed(4)
+    n, ids = 12, torch.arange(10)
+    c2w = se3_exp(torch.randn(n, 6, generator=g) * torch.tensor([1.0, 1, 1, 3, 3, 3]))
+    G = torch.tensor([0.01, -0.02, 0.015, 0.03, 0.01, -0.02])
+    own = 1e-3 * torch.randn(n, 6, generator=g)
+    own[ids] -= own[ids].mean(0)  # world-frame per-frame parts, zero mean over the trained frames
+    poses = PoseRefinement(n)
+    with torch.no_grad():
+        poses.xi.copy_(torch.linalg.solve(adjoint(c2w), (G + own)[..., None])[..., 0])
+    before = poses.xi.detach().clone()
+    assert np.abs(_world_twists(c2w, before)[:10].mean(0) - G.numpy()).max() < 1e-3
+    poses.remove_common_motion(c2w, ids)
+    after = poses.xi.detach()
+    assert np.abs(_world_twists(c2w, after)[:10].mean(0)).max() < 1e-4  # G gone (second-order residue)
+    assert torch.allclose((adjoint(c2w[ids]) @ after[ids, :, None])[..., 0], own[ids], atol=1e-6)
+    assert torch.equal(after[10:], before[10:])
+
+
+def test_object_motion_loses_its_mean_over_the_trained_frames():
+    from hhor.neus.deformation import ObjectMotion
+
+    motion = ObjectMotion(5)
+    codes = torch.randn(5, 6, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        motion.latents.weight.copy_(codes)
+    ids = torch.tensor([0, 2, 3])
+    motion.remove_mean_motion(ids)
+    w = motion.latents.weight.detach()
+    assert torch.allclose(w[ids], codes[ids] - codes[ids].mean(0), atol=1e-6)
+    assert torch.equal(w[[1, 4]], codes[[1, 4]])
+
+
+@pytest.mark.parametrize("fix_gauge", [True, False])
+def test_training_keeps_the_gauge_fixed_when_asked(tmp_path, fix_gauge):
+    """``ours`` with ``neus.fix_gauge``: after each step the trained frames' pose corrections have no common world
+    motion and the object's per-frame motions no mean; without it both drift freely."""
+    scene = toy_scene()
+    trainer = Trainer(scene, replace(TINY, iterations=6, pose_lr=1e-2, fix_gauge=fix_gauge), "ours", tmp_path)
+    for _ in range(3):
+        trainer.step()
+    ids = torch.from_numpy(scene.train_ids)
+    eta = (adjoint(trainer.c2w[ids]) @ trainer.poses.xi.detach()[ids, :, None])[..., 0]
+    codes = trainer.model.deformation.latents.weight.detach()[ids]
+    scale = trainer.poses.xi.detach()[ids].abs().max()
+    assert scale > 0
+    if fix_gauge:
+        assert eta.mean(0).abs().max() < 1e-6 and codes.mean(0).abs().max() < 1e-7
+    else:
+        assert eta.mean(0).abs().max() > 1e-4 and codes.mean(0).abs().max() > 1e-5
 
 
 def test_object_motion_moves_gated_points_rigidly():

@@ -77,6 +77,14 @@ class ObjectMotion(FrameCodes):
     def __init__(self, n_frames: int):
         super().__init__(n_frames, 6, std=0.0)
 
+    @torch.no_grad()
+    def remove_mean_motion(self, frame_ids: torch.Tensor) -> None:
+        """Subtract the mean twist of ``frame_ids`` (M,) from their codes. Moving the canonical object by G and every
+        frame's motion by G⁻¹ leaves the images the same, so this gauge is free; it is fixed as the object's mean pose
+        over the trained frames (first order in ξ: what ``vanilla`` reconstructs, the blur of the poses)."""
+        codes = self.latents.weight
+        codes[frame_ids] -= codes[frame_ids].mean(0)
+
     def forward(self, x: torch.Tensor, frame_ids: torch.Tensor | None, gate: torch.Tensor | None = None) -> torch.Tensor:
         if gate is None:
             raise ValueError("ObjectMotion needs the gate (P,): the object probability at each point")

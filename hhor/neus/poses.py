@@ -1,4 +1,11 @@
-"""Per-frame camera-pose refinement: ``c2w' = c2w · exp(ξ_t)``, ξ_t ∈ se(3) zero-initialised, optimised jointly."""
+"""Per-frame camera-pose refinement: ``c2w' = c2w · exp(ξ_t)``, ξ_t ∈ se(3) zero-initialised, optimised jointly.
+
+Gauge: moving every camera by one world motion ``c2w_t ↦ G·c2w_t`` (and the scene with it) leaves every image the
+same, so the images cannot pin the corrections' common world motion and the optimiser lets it drift, which moves
+the reconstruction out of the tracked (hand-canonical) frame. :meth:`PoseRefinement.remove_common_motion` projects
+it out: the correction of frame t is the world twist ``η_t = Ad(c2w_t)·ξ_t`` (``c2w·exp(ξ) = exp(η)·c2w``), and
+the mean ``η̄`` over the trained frames is removed, ``ξ_t ← ξ_t − Ad(c2w_t)⁻¹·η̄`` (exact to first order in ξ).
+"""
 
 from __future__ import annotations
 
@@ -49,6 +56,17 @@ def se3_apply(xi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return x + a * wx + b * torch.cross(w, wx, dim=-1) + v + b * wv + c * torch.cross(w, wv, dim=-1)
 
 
+def adjoint(T: torch.Tensor) -> torch.Tensor:
+    """Adjoints (..., 6, 6) of rigid transforms T (..., 4, 4) on twists ``(ω, v)``: ``T·exp(ξ)·T⁻¹ = exp(Ad(T)·ξ)``,
+    ``Ad(T) = [[R, 0], [[t]×R, R]]``."""
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    Ad = torch.zeros(*T.shape[:-2], 6, 6, dtype=T.dtype, device=T.device)
+    Ad[..., :3, :3] = R
+    Ad[..., 3:, 3:] = R
+    Ad[..., 3:, :3] = skew(t) @ R
+    return Ad
+
+
 class PoseRefinement(nn.Module):
     """Per-frame se(3) corrections (zero-init) applied on the right of camera-to-world: ``c2w · exp(ξ_t)``."""
 
@@ -63,3 +81,11 @@ class PoseRefinement(nn.Module):
     def refine_all(self, c2w: torch.Tensor) -> torch.Tensor:
         """All frames' refined camera-to-world (N, 4, 4)."""
         return c2w @ se3_exp(self.xi)
+
+    @torch.no_grad()
+    def remove_common_motion(self, c2w: torch.Tensor, frame_ids: torch.Tensor) -> None:
+        """Project the mean world twist of the corrections of ``frame_ids`` (M,) out of them (module doc);
+        ``c2w`` (N, 4, 4) the unrefined cameras. The other frames' corrections are left as they are."""
+        Ad = adjoint(c2w[frame_ids].to(self.xi.dtype))
+        mean = (Ad @ self.xi[frame_ids, :, None]).mean(0)  # η̄ (6, 1)
+        self.xi[frame_ids] -= torch.linalg.solve(Ad, mean.expand(len(frame_ids), 6, 1))[..., 0]

@@ -141,6 +141,7 @@ class Trainer:
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)
+        self._train_ids = torch.from_numpy(scene.train_ids).to(self.device)
         self._set_s_floor()
 
     # ----------------------------------------------------------------- schedules
@@ -207,6 +208,8 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
+        if cfg.fix_gauge:
+            self._fix_gauge()
         self.iteration += 1
         stats = {k: float(v.detach()) for k, v in terms.items()}
         stats["loss"] = float(loss.detach())
@@ -214,6 +217,16 @@ class Trainer:
         stats["s"] = float(self.model.inv_s().detach())
         stats["kept"] = out["kept"] / max(out["weights"].numel(), 1)  # fraction of samples rendered with gradients
         return stats
+
+    def _fix_gauge(self) -> None:
+        """Keep the reconstruction in the cameras' frame: the images cannot see a world motion common to all pose
+        corrections, nor a motion common to all the object's per-frame motions (it moves the canonical object), so
+        both are projected out of the trained frames' parameters."""
+        ids = self._train_ids
+        if self.poses is not None:
+            self.poses.remove_common_motion(self.c2w, ids)
+        if isinstance(self.model.deformation, ObjectMotion):
+            self.model.deformation.remove_mean_motion(ids)
 
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
         """Train up to ``iterations`` (default ``cfg.iterations``), resuming from ``out_dir/checkpoint.pt``."""
