@@ -107,7 +107,7 @@ neus:
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (README, camera step)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
-                        # hand-canonical frame (README, camera step)
+                        # hand-canonical frame (README, "The gauge of the per-frame parameters")
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
