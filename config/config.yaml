@@ -90,7 +90,7 @@ neus:
                         # 256 was no better at this budget, with 1.25 GB checkpoints (README)
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
-  iterations: 2000      # default profile: ours trains in ~8 min with one thread beside another training on this 2-core
+  iterations: 2000      # default profile: ours trains in 8-10 min with one thread beside another training on this 2-core
                         # CPU (grid backend); 1000 took half the time at a higher canonical Chamfer (README, "What the speed buys")
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)
