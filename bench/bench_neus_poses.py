@@ -11,7 +11,8 @@ error (mm), medians over all frames, without any alignment and after a similarit
 (:func:`hhor.eval.hand.camera_errors`: the common drift of all cameras, which the images cannot see, removed).
 ``vanilla`` keeps the perturbed cameras (the "before" row). Prints object, variant, minutes, median rotation error (°), median centre error (mm),
 both after the alignment, the rotation error's roll about the optical axis and its pan/tilt (°), the median image
-distance between the GT surface projected by the refined and by the GT cameras (px), object Chamfer (mm).
+distance between the GT surface projected by the refined and by the GT cameras (px), the image shift of the object's
+centre under the error's rotation alone and under its translation alone (px; :func:`shift_by_part`), object Chamfer (mm).
 """
 
 import json
@@ -74,6 +75,18 @@ def reprojection_shift(K: np.ndarray, w2c: np.ndarray, gt: np.ndarray, points: n
     return np.median(np.linalg.norm(pixels(w2c) - pixels(gt), axis=2), axis=1)
 
 
+def shift_by_part(K: np.ndarray, w2c: np.ndarray, gt: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame image shift (px, (N,) each) of ``point`` (3,) under the rotation part alone and under the translation
+    part alone of the pose error ``E = w2c · gt⁻¹`` (camera frame, ``x' = R_e x + t_e``). Near the optical axis a
+    lateral translation and a pan/tilt move the point alike: when both are large and :func:`reprojection_shift` is
+    small, the rotation compensates a translation the images cannot tell from it."""
+    err = w2c @ np.linalg.inv(gt)
+    p = np.einsum("nij,j->ni", gt[:, :3, :3], point) + gt[:, :3, 3]  # (N, 3) in the GT camera frame
+    at = lambda q: project(q[:, None], K)[:, 0]
+    rotated = np.einsum("nij,nj->ni", err[:, :3, :3], p)
+    return np.linalg.norm(at(rotated) - at(p), axis=1), np.linalg.norm(at(p + err[:, :3, 3]) - at(p), axis=1)
+
+
 def main() -> None:
     ap = neus_bench_parser(__doc__, ["vanilla", "camera"], "results/bench_neus_poses")
     ap.add_argument("--deg", type=float, default=3.0)
@@ -113,23 +126,26 @@ def main() -> None:
             roll, pan_tilt = roll_and_pan_tilt(refined, gt["w2c"])
             surface = trimesh.sample.sample_surface(gt_mesh, 500, seed=0)[0]
             shift = reprojection_shift(gt["K"], refined, gt["w2c"], surface)
+            by_rotation, by_translation = shift_by_part(gt["K"], refined, gt["w2c"], gt_mesh.vertices.mean(0))
             part = object_part(mesh)
             cd = mesh_chamfer(part, gt_mesh, 50_000) if len(part.faces) else float("nan")
             row = {"object": obj, "variant": variant, "minutes": wall / 60, "rot_deg_median": float(np.median(rot)),
                    "centre_mm_median": 1e3 * float(np.median(pos)), "rot_deg_median_aligned": float(np.median(rot_al)),
                    "centre_mm_median_aligned": float(np.median(pos_al)), "roll_deg_median": float(np.median(roll)),
                    "pan_tilt_deg_median": float(np.median(pan_tilt)), "object_shift_px_median": float(np.median(shift)),
+                   "shift_rotation_px_median": float(np.median(by_rotation)), "shift_translation_px_median": float(np.median(by_translation)),
                    "chamfer_mm": 1e3 * cd, "pct_diag": 100 * cd / bbox_diagonal(gt_mesh),
                    "holdout_psnr_object": metrics["holdout_psnr_object"]}
             (out / "poses.json").write_text(json.dumps(row, indent=1))
             rows.append(row)
     print(f"profile {args.profile}  perturbation {args.deg:g} deg / {args.mm:g} mm about the {args.about}  overrides {' '.join(args.set) or '-'}")
     print(f"{'object':14s} {'variant':10s} {'min':>6s} {'rot ° med':>10s} {'pos mm med':>11s} {'aligned °':>10s} {'aligned mm':>11s} "
-          f"{'roll °':>7s} {'pan/tilt °':>10s} {'obj px':>7s} {'CD mm':>7s} {'% diag':>7s}")
+          f"{'roll °':>7s} {'pan/tilt °':>10s} {'obj px':>7s} {'rot px':>7s} {'trans px':>8s} {'CD mm':>7s} {'% diag':>7s}")
     for r in rows:
         print(f"{r['object']:14s} {r['variant']:10s} {r['minutes']:6.1f} {r['rot_deg_median']:10.2f} {r['centre_mm_median']:11.2f} "
               f"{r['rot_deg_median_aligned']:10.2f} {r['centre_mm_median_aligned']:11.2f} {r['roll_deg_median']:7.2f} "
-              f"{r['pan_tilt_deg_median']:10.2f} {r['object_shift_px_median']:7.2f} {r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
+              f"{r['pan_tilt_deg_median']:10.2f} {r['object_shift_px_median']:7.2f} "
+              f"{r['shift_rotation_px_median']:7.2f} {r['shift_translation_px_median']:8.2f} {r['chamfer_mm']:7.2f} {r['pct_diag']:7.2f}")
 
 
 if __name__ == "__main__":
