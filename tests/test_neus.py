@@ -304,6 +304,29 @@ def test_grid_resolution_sets_the_finest_level(tmp_path):
         Trainer(toy_scene(), TINY, "vanilla", tmp_path).load(tmp_path / "checkpoint.pt")
 
 
+def test_rays_tangent_to_the_sphere_give_finite_pose_gradients():
+    """Rays carry the pose corrections' gradient; a ray that grazes the bounding sphere must not turn it into NaN."""
+    from hhor.neus.renderer import NeuSRenderer
+
+    torch.manual_seed(0)
+    model = NeuSRenderer(make_field("grid", grid_resolution=32), 1, n_samples=8, n_importance=8, up_sample_steps=1)
+    rays_o = torch.tensor([[0.0, 1.0, -3.0], [0.0, 0.2, -3.0]], requires_grad=True)  # tangent, and through the middle
+    rays_d = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], requires_grad=True)
+    out = model(rays_o, rays_d, torch.zeros(2, dtype=torch.long))
+    (out["rgb"].sum() + out["opacity"].sum() + out["depth"].sum()).backward()
+    assert torch.isfinite(rays_o.grad).all() and torch.isfinite(rays_d.grad).all()
+    assert rays_o.grad[1].abs().sum() > 0  # the middle ray's gradient still reaches its origin
+
+
+def test_a_non_finite_loss_stops_training_with_its_iteration(tmp_path):
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=5)
+    trainer.step()
+    with torch.no_grad():
+        trainer.model.field.sdf_net[0].weight.fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match="NeuS camera: non-finite loss at iteration 1"):
+        trainer.step()
+
+
 def test_training_lowers_the_loss(tmp_path):
     trainer = _tiny_trainer(tmp_path, "ours", iterations=40)
     first = np.mean([trainer.step()["loss"] for _ in range(3)])
