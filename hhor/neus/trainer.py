@@ -206,7 +206,7 @@ class Trainer:
             terms["deformation"] = losses.divergence_loss(out["divergence"], out["divergence_weights"])
             loss = loss + cfg.weight_deformation * terms["deformation"]
         if not torch.isfinite(loss):
-            bad = ", ".join(f"{k} {float(v):.4g}" for k, v in terms.items())
+            bad = ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in terms.items())
             raise FloatingPointError(f"NeuS {self.variant_name}: non-finite loss at iteration {self.iteration} ({bad}); checkpoints "
                                      f"in {self.out_dir} are saved every {cfg.checkpoint_every} iterations")
         self.optimizer.zero_grad(set_to_none=True)
