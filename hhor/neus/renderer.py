@@ -98,9 +98,7 @@ class NeuSRenderer(nn.Module):
         (D,) when a deformation field is present and ``divergence_points`` > 0.
         """
         R = rays_o.shape[0]
-        # sample depths carry no gradient, as in NeuS: the sphere intersection's sqrt has an infinite derivative at
-        # tangent rays, which (through the last section's length) turned pose-refined trainings into NaN
-        near, far = near_far_sphere(rays_o.detach(), rays_d.detach())
+        near, far = near_far_sphere(rays_o, rays_d)
         point_ids = None if frame_ids is None else frame_ids[:, None]
         ids_for = lambda n: None if point_ids is None else point_ids.expand(-1, n).reshape(-1)
         sdf_only = lambda x, n: self.field.geometry(self.warp(x, ids_for(n)))[0]

@@ -9,10 +9,13 @@ import numpy as np
 import torch
 
 
+@torch.no_grad()
 def near_far_sphere(rays_o: torch.Tensor, rays_d: torch.Tensor, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """Ray/sphere (centre 0) intersection: ``t = m ± sqrt(r² − |o + m d|²)``, ``m = −o·d`` (unit ``d``).
 
     Rays that miss get ``near = far = m`` (an empty segment: zero opacity). Shapes: (R, 3) -> (R, 1), (R, 1).
+    No gradient, like the sample depths drawn from it (NeuS): the square root's derivative is infinite at a tangent
+    ray, which turned pose-refined trainings (whose rays carry gradients) into NaN.
     """
     mid = -(rays_o * rays_d).sum(-1, keepdim=True)
     closest = rays_o + mid * rays_d

@@ -205,18 +205,18 @@ class Trainer:
         if "divergence" in out:
             terms["deformation"] = losses.divergence_loss(out["divergence"], out["divergence_weights"])
             loss = loss + cfg.weight_deformation * terms["deformation"]
-        if not torch.isfinite(loss):
-            bad = ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in terms.items())
-            raise FloatingPointError(f"NeuS {self.variant_name}: non-finite loss at iteration {self.iteration} ({bad}); checkpoints "
-                                     f"in {self.out_dir} are saved every {cfg.checkpoint_every} iterations")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
         if cfg.fix_gauge:
             self._fix_gauge()
-        self.iteration += 1
         stats = {k: float(v.detach()) for k, v in terms.items()}
-        stats["loss"] = float(loss.detach())
+        stats["loss"] = float(loss.detach())  # the step's one host sync; the check below reuses it
+        if not math.isfinite(stats["loss"]):  # raised before train() can save the poisoned model
+            bad = ", ".join(f"{k} {v:.4g}" for k, v in stats.items())
+            raise FloatingPointError(f"NeuS {self.variant_name}: non-finite loss at iteration {self.iteration} ({bad}); checkpoints "
+                                     f"in {self.out_dir} are saved every {cfg.checkpoint_every} iterations")
+        self.iteration += 1
         stats["psnr"] = psnr(out["rgb"][mask[:, 0] > 0], rgb[mask[:, 0] > 0]) if mask.sum() > 0 else float("nan")
         stats["s"] = float(self.model.inv_s().detach())
         stats["kept"] = out["kept"] / max(out["weights"].numel(), 1)  # fraction of samples rendered with gradients
