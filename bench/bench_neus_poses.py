@@ -81,10 +81,9 @@ def shift_by_part(K: np.ndarray, w2c: np.ndarray, gt: np.ndarray, point: np.ndar
     lateral translation and a pan/tilt move the point alike: when both are large and :func:`reprojection_shift` is
     small, the rotation compensates a translation the images cannot tell from it."""
     err = w2c @ np.linalg.inv(gt)
-    p = np.einsum("nij,j->ni", gt[:, :3, :3], point) + gt[:, :3, 3]  # (N, 3) in the GT camera frame
-    at = lambda q: project(q[:, None], K)[:, 0]
-    rotated = np.einsum("nij,nj->ni", err[:, :3, :3], p)
-    return np.linalg.norm(at(rotated) - at(p), axis=1), np.linalg.norm(at(p + err[:, :3, 3]) - at(p), axis=1)
+    rotation, translation = np.tile(np.eye(4), (len(w2c), 1, 1)), np.tile(np.eye(4), (len(w2c), 1, 1))
+    rotation[:, :3, :3], translation[:, :3, 3] = err[:, :3, :3], err[:, :3, 3]
+    return (reprojection_shift(K, rotation @ gt, gt, point[None]), reprojection_shift(K, translation @ gt, gt, point[None]))
 
 
 def main() -> None:
