@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
@@ -35,9 +34,9 @@ from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.eval.hand import camera_errors
 from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
-from hhor.neus.data import holdout_mask, load_scene, write_groundtruth_cameras
+from hhor.neus.data import holdout_mask, write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
-from hhor.neus.trainer import Trainer
+from hhor.neus.trainer import scene_trainer
 
 
 def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0, centre: np.ndarray | None = None) -> np.ndarray:
@@ -97,12 +96,10 @@ def train_traced(frames: Path, cams: Path, semantics: Path, out: Path, variant: 
     """Train ``variant`` like the ``train_neus`` rule (resuming; outputs written) and, with ``every`` > 0, record the
     trained frames' median rotation error, roll and pan/tilt (°) against ``gt_w2c`` (N, 4, 4) every ``every``
     iterations. Returns the training metrics and the trace rows."""
-    torch.set_num_threads(threads)
-    scene = load_scene(frames, cams, semantics, cfg.holdout_every, cfg.train_interpolated)
-    trainer = Trainer(scene, cfg, variant, out)
+    trainer = scene_trainer(frames, cams, semantics, out, variant, cfg, threads)
     if every and (out / "checkpoint.pt").is_file():
         raise SystemExit(f"--trace needs a fresh training: {out / 'checkpoint.pt'} exists (delete {out} to trace)")
-    ids, trace = scene.train_ids, []
+    ids, trace = trainer.scene.train_ids, []
     stops = list(range(every, cfg.iterations, every)) + [cfg.iterations] if every else [cfg.iterations]
     for stop in stops:
         stats = trainer.train(iterations=stop)

@@ -379,9 +379,14 @@ def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
     return trainer
 
 
-def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> dict:
-    """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``; returns metrics."""
+def scene_trainer(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> Trainer:
+    """Load the scene and build its trainer, on ``threads`` CPU threads (nothing trained yet)."""
     torch.set_num_threads(threads)
     scene = load_scene(frames_dir, cameras_dir, semantics, cfg.holdout_every, cfg.train_interpolated)
-    trainer = Trainer(scene, cfg, variant, out_dir)
+    return Trainer(scene, cfg, variant, out_dir)
+
+
+def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> dict:
+    """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``; returns metrics."""
+    trainer = scene_trainer(frames_dir, cameras_dir, semantics, out_dir, variant, cfg, threads)
     return trainer.write_outputs(trainer.train())
