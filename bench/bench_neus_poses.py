@@ -96,9 +96,9 @@ def train_traced(frames: Path, cams: Path, semantics: Path, out: Path, variant: 
     """Train ``variant`` like the ``train_neus`` rule (resuming; outputs written) and, with ``every`` > 0, record the
     trained frames' median rotation error, roll and pan/tilt (°) against ``gt_w2c`` (N, 4, 4) every ``every``
     iterations. Returns the training metrics and the trace rows."""
-    trainer = scene_trainer(frames, cams, semantics, out, variant, cfg, threads)
     if every and (out / "checkpoint.pt").is_file():
         raise SystemExit(f"--trace needs a fresh training: {out / 'checkpoint.pt'} exists (delete {out} to trace)")
+    trainer = scene_trainer(frames, cams, semantics, out, variant, cfg, threads)
     ids, trace = trainer.scene.train_ids, []
     stops = list(range(every, cfg.iterations, every)) + [cfg.iterations] if every else [cfg.iterations]
     for stop in stops:

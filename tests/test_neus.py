@@ -362,6 +362,19 @@ def test_progress_into_a_log_file_is_not_redrawn_every_iteration(tmp_path, capsy
     assert "12/12" in err and err.count("neus vanilla") <= 4, err
 
 
+def test_a_trainer_called_again_goes_on_without_reloading_its_save(tmp_path):
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=6)
+    trainer.train(iterations=3, progress_bar=False)
+    assert (tmp_path / "checkpoint.pt").is_file()
+
+    def no_reload(path):
+        raise AssertionError(f"reloaded {path}")
+
+    trainer.load = no_reload
+    stats = trainer.train(progress_bar=False)
+    assert trainer.iteration == 6 and stats["iterations"] == 6 and trainer.sampler.step == 6
+
+
 def test_resume_continues_iteration_count(tmp_path):
     trainer = _tiny_trainer(tmp_path, "camera", iterations=10)
     trainer.train(iterations=5, progress_bar=False)

@@ -233,10 +233,11 @@ class Trainer:
             self.model.deformation.remove_mean_motion(ids)
 
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
-        """Train up to ``iterations`` (default ``cfg.iterations``), resuming from ``out_dir/checkpoint.pt``."""
+        """Train up to ``iterations`` (default ``cfg.iterations``), resuming from ``out_dir/checkpoint.pt`` when this
+        trainer has not trained yet (a trainer called again goes on from its own state, not a reload of its save)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         ckpt = self.out_dir / "checkpoint.pt"
-        if ckpt.is_file():
+        if self.iteration == 0 and ckpt.is_file():
             self.load(ckpt)
         target = self.cfg.iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}
