@@ -100,7 +100,8 @@ def train_traced(frames: Path, cams: Path, semantics: Path, out: Path, variant: 
         raise SystemExit(f"--trace needs a fresh training: {out / 'checkpoint.pt'} exists (delete {out} to trace)")
     trainer = scene_trainer(frames, cams, semantics, out, variant, cfg, threads)
     ids, trace = trainer.scene.train_ids, []
-    stops = list(range(every, cfg.iterations, every)) + [cfg.iterations] if every else [cfg.iterations]
+    total = trainer.total_iterations  # the pose polish's included
+    stops = list(range(every, total, every)) + [total] if every else [total]
     for stop in stops:
         stats = trainer.train(iterations=stop)
         if every:

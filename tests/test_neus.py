@@ -288,8 +288,8 @@ def test_class_weights_make_guided_means_match_uniform_sampling():
 TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
 
 
-def _tiny_trainer(tmp_path, variant="ours", iterations=20):
-    cfg = replace(TINY, iterations=iterations)
+def _tiny_trainer(tmp_path, variant="ours", iterations=20, **settings):
+    cfg = replace(TINY, iterations=iterations, **settings)
     return Trainer(toy_scene(), cfg, variant, tmp_path)
 
 
@@ -373,6 +373,30 @@ def test_a_trainer_called_again_goes_on_without_reloading_its_save(tmp_path):
     trainer.load = no_reload
     stats = trainer.train(progress_bar=False)
     assert trainer.iteration == 6 and stats["iterations"] == 6 and trainer.sampler.step == 6
+
+
+def test_the_pose_polish_trains_the_corrections_alone_against_the_frozen_scene(tmp_path):
+    """``neus.pose_polish`` 0.3 of 10 iterations: 3 more steps after them, in which the scene does not change and
+    its schedules stay at their end, the corrections still do, their learning rate restarts at ``pose_lr`` and their
+    decay is off; ``train`` runs them, and a resumed trainer finishes them. A variant without corrections has none."""
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=0.3, pose_lr=1e-2)
+    for _ in range(10):
+        trainer.step()
+    assert trainer.polishing() and trainer.progress() == 1.0
+    assert {g["name"]: g["decay"] for g in trainer.optimizer.param_groups}["pose"] == TINY.pose_decay
+    scene = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+    poses = trainer.poses.xi.detach().clone()
+    trainer.step()
+    groups = {g["name"]: g for g in trainer.optimizer.param_groups}
+    assert groups["pose"]["lr"] == pytest.approx(1e-2) and groups["net"]["lr"] == 0.0 and groups["grid"]["lr"] == 0.0
+    assert groups["pose"]["decay"] == 0.0  # no pull back towards the input cameras
+    trainer.save(tmp_path / "checkpoint.pt")
+    resumed = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=0.3, pose_lr=1e-2)
+    stats = resumed.train(progress_bar=False)
+    assert stats["iterations"] == resumed.total_iterations == 13 and resumed.polishing()
+    assert all(torch.equal(v, resumed.model.state_dict()[k]) for k, v in scene.items())
+    assert not torch.equal(resumed.poses.xi.detach(), poses)
+    assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=0.3).total_iterations == 10
 
 
 def test_resume_continues_iteration_count(tmp_path):

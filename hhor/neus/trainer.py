@@ -15,6 +15,9 @@ background rays otherwise rarely cross the gaps between fingers and object, and 
 (default profile, object part's Chamfer in % of the diagonal: orange 3.2 -> 2.3, mean of 4 objects 2.3 -> 2.0;
 README). The band's rays carry the band's own π, so the weighted losses stay those of uniform sampling over it.
 
+With pose refinement, ``neus.pose_polish`` adds steps after the joint ones that train the pose corrections alone
+against the frozen scene (:meth:`Trainer.polishing`).
+
 Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
 ``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
 (refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the input), ``metrics.json``.
@@ -137,6 +140,9 @@ class Trainer:
         pool = None
         if self.variant.guided_sampling and cfg.background_band > 0:
             pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
+        # the pose polish: pose_polish × iterations more steps, after the joint ones, train the corrections alone
+        self.polish_iterations = round(cfg.pose_polish * cfg.iterations) if self.poses is not None else 0
+        self.total_iterations = cfg.iterations + self.polish_iterations
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
@@ -146,14 +152,30 @@ class Trainer:
 
     # ----------------------------------------------------------------- schedules
     def progress(self) -> float:
-        return self.iteration / max(self.cfg.iterations, 1)
+        """Fraction of the joint iterations done (the scene's schedules; 1 in the pose polish)."""
+        return min(self.iteration / max(self.cfg.iterations, 1), 1.0)
+
+    def polishing(self) -> bool:
+        """In the pose polish: the ``neus.pose_polish`` × iterations steps after the joint ones, in which the scene is
+        frozen and only the pose corrections learn. Trained jointly, the scene takes up part of each frame's pose
+        error and the corrections stall (README, camera step); against the frozen scene they go on converging."""
+        return self.iteration >= self.cfg.iterations
 
     def _set_schedules(self) -> float:
-        """Learning-rate warm-up + cosine decay; coarse-to-fine annealing; returns the cos-anneal ratio."""
+        """Learning-rate warm-up + cosine decay; coarse-to-fine annealing; returns the cos-anneal ratio. In the pose
+        polish the scene's learning rates are 0 and the corrections' restart their cosine decay from ``pose_lr``,
+        without ``pose_decay``."""
         p, warm = self.progress(), self.cfg.warmup
-        factor = p / warm if p < warm else 0.5 * (1 + math.cos(math.pi * (p - warm) / (1 - warm))) * 0.95 + 0.05
+        cosine = lambda q: 0.5 * (1 + math.cos(math.pi * q)) * 0.95 + 0.05
+        factor = p / warm if p < warm else cosine((p - warm) / (1 - warm))
+        polish = (self.iteration - self.cfg.iterations) / max(self.polish_iterations, 1)
         for group, lr in zip(self.optimizer.param_groups, self.base_lrs):
-            group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
+            if self.polishing():
+                group["lr"] = lr * cosine(polish) if group["name"] == "pose" else 0.0
+            else:
+                group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
+            # the config's decay (not a checkpoint's); none in the polish, where it only pulls the corrections back
+            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") and not self.polishing() else 0.0
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
         if self.model.deformation is not None and self.cfg.deformation_anneal:
@@ -187,6 +209,7 @@ class Trainer:
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms."""
         self.model.train()
+        self.model.requires_grad_(not self.polishing())  # frozen scene: no gradients to compute for it
         cos_ratio = self._set_schedules()
         rays_o, rays_d, frame, rgb, label, ray_weight = self._batch()
         out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=True,
@@ -233,13 +256,13 @@ class Trainer:
             self.model.deformation.remove_mean_motion(ids)
 
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
-        """Train up to ``iterations`` (default ``cfg.iterations``), resuming from ``out_dir/checkpoint.pt`` when this
+        """Train up to ``iterations`` (default: all, the pose polish's included), resuming from ``out_dir/checkpoint.pt`` when this
         trainer has not trained yet (a trainer called again goes on from its own state, not a reload of its save)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         ckpt = self.out_dir / "checkpoint.pt"
         if self.iteration == 0 and ckpt.is_file():
             self.load(ckpt)
-        target = self.cfg.iterations if iterations is None else iterations
+        target = self.total_iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}
         # into a log file (not a terminal) a line every 30 s instead of a redraw per iteration
         interactive = sys.stderr.isatty()
@@ -284,9 +307,7 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        for group in self.optimizer.param_groups:  # the config's decay, not the checkpoint's (lr: _set_schedules)
-            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") else 0.0
+        self.optimizer.load_state_dict(state["optimizer"])  # its learning rates and decays: set by _set_schedules
         self.sampler.load_state_dict(state["sampler"])
         self.iteration = int(state["iteration"])
         self._set_s_floor()

@@ -116,6 +116,7 @@ properties:
       pose_lr: {type: number, minimum: 0}
       pose_decay: {type: number, minimum: 0}
       pose_start: {type: number, minimum: 0, maximum: 1}
+      pose_polish: {type: number, minimum: 0}
       fix_gauge: {type: boolean}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
