@@ -397,6 +397,8 @@ def test_the_pose_polish_trains_the_corrections_alone_against_the_frozen_scene(t
     assert all(torch.equal(v, resumed.model.state_dict()[k]) for k, v in scene.items())
     assert not torch.equal(resumed.poses.xi.detach(), poses)
     assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=0.3).total_iterations == 10
+    with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(a fraction of neus.iterations\), got -0.2"):
+        _tiny_trainer(tmp_path / "n", "camera", iterations=10, pose_polish=-0.2)
 
 
 def test_resume_continues_iteration_count(tmp_path):

@@ -141,6 +141,8 @@ class Trainer:
         if self.variant.guided_sampling and cfg.background_band > 0:
             pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
         # the pose polish: pose_polish × iterations more steps, after the joint ones, train the corrections alone
+        if cfg.pose_polish < 0:
+            raise ValueError(f"neus.pose_polish must be >= 0 (a fraction of neus.iterations), got {cfg.pose_polish}")
         self.polish_iterations = round(cfg.pose_polish * cfg.iterations) if self.poses is not None else 0
         self.total_iterations = cfg.iterations + self.polish_iterations
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
