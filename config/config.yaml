@@ -107,7 +107,7 @@ neus:
   pose_start: 0.0       # fraction of iterations before which the corrections stay 0; 0.3 kept exact cameras from
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (README, camera step)
   pose_polish: 0.0      # pose polish: this fraction of `iterations` more steps, after them, train the pose corrections alone
-                        # against the frozen scene: 0.3 took the 3° bench from 1.15–1.27° to 0.95–1.07°, not the mesh (README)
+                        # against the frozen scene: 0.3 took the 3° bench from 1.14–1.27° to 0.95–1.07°, not the mesh (README)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
                         # hand-canonical frame (README, "The gauge of the per-frame parameters")

@@ -170,14 +170,14 @@ class Trainer:
         p, warm = self.progress(), self.cfg.warmup
         cosine = lambda q: 0.5 * (1 + math.cos(math.pi * q)) * 0.95 + 0.05
         factor = p / warm if p < warm else cosine((p - warm) / (1 - warm))
-        polish = (self.iteration - self.cfg.iterations) / max(self.polish_iterations, 1)
+        polishing, polish = self.polishing(), (self.iteration - self.cfg.iterations) / max(self.polish_iterations, 1)
         for group, lr in zip(self.optimizer.param_groups, self.base_lrs):
-            if self.polishing():
+            if polishing:
                 group["lr"] = lr * cosine(polish) if group["name"] == "pose" else 0.0
             else:
                 group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
             # the config's decay (not a checkpoint's); none in the polish, where it only pulls the corrections back
-            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") and not self.polishing() else 0.0
+            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") and not polishing else 0.0
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
         if self.model.deformation is not None and self.cfg.deformation_anneal:
