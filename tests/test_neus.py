@@ -19,7 +19,7 @@ from hhor.neus.renderer import neus_alpha, volume_weights
 from hhor.neus.poses import PoseRefinement, adjoint, se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
-from hhor.neus.trainer import Trainer, interpolate_frames, s_floor
+from hhor.neus.trainer import Trainer, build_trainer, interpolate_frames, s_floor
 
 torch.set_num_threads(2)
 
@@ -375,30 +375,33 @@ def test_a_trainer_called_again_goes_on_without_reloading_its_save(tmp_path):
     assert trainer.iteration == 6 and stats["iterations"] == 6 and trainer.sampler.step == 6
 
 
-def test_the_pose_polish_trains_the_corrections_alone_against_the_frozen_scene(tmp_path):
-    """``neus.pose_polish`` 0.3 of 10 iterations: 3 more steps after them, in which the scene does not change and
-    its schedules stay at their end, the corrections still do, their learning rate restarts at ``pose_lr`` and their
-    decay is off; ``train`` runs them, and a resumed trainer finishes them. A variant without corrections has none."""
-    trainer = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=0.3, pose_lr=1e-2)
-    for _ in range(10):
-        trainer.step()
+def test_the_pose_polish_refines_the_corrections_alone_against_the_frozen_scene(tmp_path):
+    """``neus.pose_polish`` 2 after 10 iterations: two Levenberg–Marquardt rounds, one trainer iteration each, in
+    which the scene does not change and the corrections do; ``train`` runs them, saves after each, and a resumed
+    trainer finishes them with the damping it had. A variant without corrections has none; bad settings name
+    themselves."""
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=2, pose_polish_rays=64, pose_lr=1e-2)
+    assert trainer.total_iterations == 12
+    trainer.train(iterations=11, progress_bar=False)
     assert trainer.polishing() and trainer.progress() == 1.0
-    assert {g["name"]: g["decay"] for g in trainer.optimizer.param_groups}["pose"] == TINY.pose_decay
+    saved = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert saved["iteration"] == 11 and saved["pose_polish"]["lambda"].shape == (len(trainer.scene.train_ids),)
     scene = {k: v.clone() for k, v in trainer.model.state_dict().items()}
     poses = trainer.poses.xi.detach().clone()
-    trainer.step()
-    groups = {g["name"]: g for g in trainer.optimizer.param_groups}
-    assert groups["pose"]["lr"] == pytest.approx(1e-2) and groups["net"]["lr"] == 0.0 and groups["grid"]["lr"] == 0.0
-    assert groups["pose"]["decay"] == 0.0  # no pull back towards the input cameras
-    trainer.save(tmp_path / "checkpoint.pt")
-    resumed = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=0.3, pose_lr=1e-2)
+    resumed = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=2, pose_polish_rays=64, pose_lr=1e-2)
+    resumed.load(tmp_path / "checkpoint.pt")
+    assert np.array_equal(resumed.pose_polish.lam, trainer.pose_polish.lam)
     stats = resumed.train(progress_bar=False)
-    assert stats["iterations"] == resumed.total_iterations == 13 and resumed.polishing()
+    assert stats["iterations"] == 12 and 0.0 <= stats["polish_kept"] <= 1.0 and stats["polish_cost"] > 0
     assert all(torch.equal(v, resumed.model.state_dict()[k]) for k, v in scene.items())
+    assert all(p.requires_grad for p in resumed.model.parameters())  # unfrozen again for whatever comes next
     assert not torch.equal(resumed.poses.xi.detach(), poses)
-    assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=0.3).total_iterations == 10
-    with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(a fraction of neus.iterations\), got -0.2"):
-        _tiny_trainer(tmp_path / "n", "camera", iterations=10, pose_polish=-0.2)
+    assert torch.equal(resumed.poses.xi.detach()[resumed.scene.holdout_ids], poses[resumed.scene.holdout_ids])  # trained frames only
+    restored = build_trainer(tmp_path / "checkpoint.pt", replace(TINY, iterations=10, pose_polish=2))  # as the mesh rule does
+    assert torch.equal(restored.poses.xi.detach(), resumed.poses.xi.detach())
+    assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=2).total_iterations == 10
+    with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(rounds\) and neus.pose_polish_rays >= 1, got -1 and 1024"):
+        _tiny_trainer(tmp_path / "n", "camera", iterations=10, pose_polish=-1)
 
 
 def test_resume_continues_iteration_count(tmp_path):

@@ -15,8 +15,8 @@ background rays otherwise rarely cross the gaps between fingers and object, and 
 (default profile, object part's Chamfer in % of the diagonal: orange 3.2 -> 2.3, mean of 4 objects 2.3 -> 2.0;
 README). The band's rays carry the band's own π, so the weighted losses stay those of uniform sampling over it.
 
-With pose refinement, ``neus.pose_polish`` adds steps after the joint ones that train the pose corrections alone
-against the frozen scene (:meth:`Trainer.polishing`).
+With pose refinement, ``neus.pose_polish`` adds rounds after the joint iterations that refine the pose corrections
+alone against the frozen scene, by Levenberg–Marquardt (:mod:`hhor.neus.pose_polish`, :meth:`Trainer.polish_step`).
 
 Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
 ``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
@@ -43,7 +43,8 @@ from hhor.neus.data import Scene, load_scene, pixel_rays, sphere_footprint
 from hhor.neus.deformation import ObjectMotion, make_deformation
 from hhor.neus.fields import make_field
 from hhor.neus.optim import RowSparseAdam
-from hhor.neus.poses import PoseRefinement
+from hhor.neus.pose_polish import PosePolish
+from hhor.neus.poses import PoseRefinement, se3_exp
 from hhor.neus.renderer import NeuSRenderer
 from hhor.neus.sampler import GuidedRaySampler, silhouette_band
 from hhor.video import write_image
@@ -140,11 +141,15 @@ class Trainer:
         pool = None
         if self.variant.guided_sampling and cfg.background_band > 0:
             pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
-        # the pose polish: pose_polish × iterations more steps, after the joint ones, train the corrections alone
-        if cfg.pose_polish < 0:
-            raise ValueError(f"neus.pose_polish must be >= 0 (a fraction of neus.iterations), got {cfg.pose_polish}")
-        self.polish_iterations = round(cfg.pose_polish * cfg.iterations) if self.poses is not None else 0
+        # the pose polish: pose_polish Levenberg–Marquardt rounds after the joint iterations, one trainer iteration each
+        if cfg.pose_polish < 0 or cfg.pose_polish_rays < 1:
+            raise ValueError(f"neus.pose_polish must be >= 0 (rounds) and neus.pose_polish_rays >= 1, got {cfg.pose_polish} "
+                             f"and {cfg.pose_polish_rays}")
+        self.polish_iterations = cfg.pose_polish if self.poses is not None else 0
         self.total_iterations = cfg.iterations + self.polish_iterations
+        self.pose_polish = None
+        if self.polish_iterations:
+            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, cfg.seed)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
@@ -158,26 +163,18 @@ class Trainer:
         return min(self.iteration / max(self.cfg.iterations, 1), 1.0)
 
     def polishing(self) -> bool:
-        """In the pose polish: the ``neus.pose_polish`` × iterations steps after the joint ones, in which the scene is
-        frozen and only the pose corrections learn. Trained jointly, the scene takes up part of each frame's pose
+        """In the pose polish: the ``neus.pose_polish`` rounds after the joint iterations, in which the scene is
+        frozen and only the pose corrections move. Trained jointly, the scene takes up part of each frame's pose
         error and the corrections stall (README, camera step); against the frozen scene they go on converging."""
         return self.iteration >= self.cfg.iterations
 
     def _set_schedules(self) -> float:
-        """Learning-rate warm-up + cosine decay; coarse-to-fine annealing; returns the cos-anneal ratio. In the pose
-        polish the scene's learning rates are 0 and the corrections' restart their cosine decay from ``pose_lr``,
-        without ``pose_decay``."""
+        """Learning-rate warm-up + cosine decay; coarse-to-fine annealing; returns the cos-anneal ratio."""
         p, warm = self.progress(), self.cfg.warmup
-        cosine = lambda q: 0.5 * (1 + math.cos(math.pi * q)) * 0.95 + 0.05
-        factor = p / warm if p < warm else cosine((p - warm) / (1 - warm))
-        polishing, polish = self.polishing(), (self.iteration - self.cfg.iterations) / max(self.polish_iterations, 1)
+        factor = p / warm if p < warm else 0.5 * (1 + math.cos(math.pi * (p - warm) / (1 - warm))) * 0.95 + 0.05
         for group, lr in zip(self.optimizer.param_groups, self.base_lrs):
-            if polishing:
-                group["lr"] = lr * cosine(polish) if group["name"] == "pose" else 0.0
-            else:
-                group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
-            # the config's decay (not a checkpoint's); none in the polish, where it only pulls the corrections back
-            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") and not polishing else 0.0
+            group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
+            group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") else 0.0  # the config's, not a checkpoint's
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
         self.model.field.set_progress(p if self.poses is not None else None)
         if self.model.deformation is not None and self.cfg.deformation_anneal:
@@ -211,7 +208,6 @@ class Trainer:
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms."""
         self.model.train()
-        self.model.requires_grad_(not self.polishing())  # frozen scene: no gradients to compute for it
         cos_ratio = self._set_schedules()
         rays_o, rays_d, frame, rgb, label, ray_weight = self._batch()
         out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=True,
@@ -247,6 +243,26 @@ class Trainer:
         stats["kept"] = out["kept"] / max(out["weights"].numel(), 1)  # fraction of samples rendered with gradients
         return stats
 
+    def polish_step(self) -> dict[str, float]:
+        """One pose-polish round (:mod:`hhor.neus.pose_polish`) against the frozen scene, which is rendered as in
+        training at the end of its schedules, without sample jitter; returns the fraction of frames whose step was
+        kept and the robust cost per ray before the round."""
+        self.model.train()  # as trained: the normals' dependence on the points is part of the pose Jacobian
+        self.model.requires_grad_(False)
+        cos_ratio = self._set_schedules()
+
+        def render(frame, u, v, twists):
+            rays_o, rays_d = pixel_rays(self.K, self.c2w[frame] @ se3_exp(twists), u, v)
+            out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=False)
+            return torch.cat([out["rgb"], out["opacity"]], -1)
+
+        try:
+            stats = self.pose_polish.round(render, self.poses.xi.data, self.iteration - self.cfg.iterations)
+        finally:
+            self.model.requires_grad_(True)
+        self.iteration += 1
+        return {"polish_kept": stats["kept"], "polish_cost": stats["cost"]}
+
     def _fix_gauge(self) -> None:
         """Keep the reconstruction in the cameras' frame: the images cannot see a world motion common to all pose
         corrections, nor a motion common to all the object's per-frame motions (it moves the canonical object), so
@@ -271,10 +287,14 @@ class Trainer:
         bar = tqdm(total=target, initial=start, desc=f"neus {self.variant_name}", unit="it", disable=not progress_bar,
                    mininterval=0.1 if interactive else 30.0, miniters=None if interactive else 1, ascii=not interactive)
         while self.iteration < target:
-            stats = self.step()
+            if self.polishing():  # a round takes about as long as a few hundred steps: saved after each
+                stats = {**stats, **self.polish_step()}
+                bar.set_postfix(polish_cost=f"{stats['polish_cost']:.4f}", kept=f"{stats['polish_kept']:.2f}", refresh=False)
+            else:
+                stats = self.step()
+                bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", refresh=False)  # drawn at update's pace
             bar.update(1)
-            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", refresh=False)  # drawn at update's pace
-            if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == target:
+            if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == target or self.polishing():
                 self.save(ckpt)
         bar.close()
         elapsed = time.perf_counter() - t0
@@ -285,7 +305,8 @@ class Trainer:
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
                 "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
-                "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model}
+                "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model,
+                "pose_polish": None if self.pose_polish is None else self.pose_polish.state_dict()}
 
     def save(self, path: str | Path) -> None:
         """Atomic checkpoint write (temporary file, then rename)."""
@@ -311,6 +332,8 @@ class Trainer:
             self.poses.load_state_dict(state["poses"])
         self.optimizer.load_state_dict(state["optimizer"])  # its learning rates and decays: set by _set_schedules
         self.sampler.load_state_dict(state["sampler"])
+        if self.pose_polish is not None and state.get("pose_polish") is not None:
+            self.pose_polish.load_state_dict(state["pose_polish"])
         self.iteration = int(state["iteration"])
         self._set_s_floor()
 
@@ -397,7 +420,8 @@ def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
     n = state["model"]["appearance.weight"].shape[0]
     empty = Scene(torch.zeros(n, 1, 1, 3, dtype=torch.uint8), torch.zeros(n, 1, 1, dtype=torch.uint8), torch.eye(3),
                   torch.eye(4).expand(n, 4, 4).clone(), state["scale_mat"], np.arange(n), np.arange(0))
-    cfg = replace(cfg, backend=state["backend"], deformation_model=state.get("deformation_model", cfg.deformation_model))
+    # no pose polish: it needs the scene's images, and a restored trainer only renders and meshes
+    cfg = replace(cfg, backend=state["backend"], deformation_model=state.get("deformation_model", cfg.deformation_model), pose_polish=0)
     trainer = Trainer(empty, cfg, state["variant"], Path(checkpoint).parent)
     trainer.load(checkpoint)
     return trainer

@@ -116,7 +116,8 @@ properties:
       pose_lr: {type: number, minimum: 0}
       pose_decay: {type: number, minimum: 0}
       pose_start: {type: number, minimum: 0, maximum: 1}
-      pose_polish: {type: number, minimum: 0}
+      pose_polish: {type: integer, minimum: 0}
+      pose_polish_rays: {type: integer, minimum: 1}
       fix_gauge: {type: boolean}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}

@@ -1,0 +1,126 @@
+"""Pose polish: Levenberg–Marquardt on each trained frame's se(3) correction against the frozen scene.
+
+Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (README, camera
+step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which a few
+Gauss–Newton rounds solve far better than Adam's steps, whose pose gradient comes from about ten rays per frame
+and step. One round (:meth:`PosePolish.round`):
+
+1. draws ``rays_per_frame`` pixels of each trained frame from its foreground and a band of background around the
+   silhouette (``BAND``; the pixels whose colour or opacity change with the pose);
+2. renders them without sample jitter with the frame's twist replicated per ray, so that ray r depends only on its
+   own copy: the backward passes of the four channel sums of (RGB, opacity) give every ray's 4×6 Jacobian ``J_r``;
+3. weights the colour residuals ``1 / max(|e|, δ)`` on foreground rays (iteratively reweighted least squares for
+   the training's L1 colour loss) and the opacity residual (against the mask) by ``weight_mask``;
+4. solves ``(H + λ_t·diag H) δ_t = −g_t`` per frame, ``H = Σ JᵀWJ``, ``g = Σ JᵀWe``, and keeps the step if the
+   robust cost (``Σ |e_rgb| + weight_mask · Σ e_opacity²``) of the same rays falls, dividing ``λ_t`` by 3, else
+   undoes it and multiplies ``λ_t`` by 4.
+
+``λ_t`` never falls below ``lambda_min``: the images barely tell a lateral camera translation from the pan/tilt
+that moves the object alike (only the parallax across the object's depth, under a pixel here), and undamped steps
+let each camera wander along that valley from round to round with the drawn rays.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+from hhor.neus.data import Scene, sphere_footprint
+from hhor.neus.sampler import silhouette_band
+
+BAND = 0.04  # width of the background band around the hand+object silhouette, a fraction of min(H, W)
+COLOUR_FLOOR = 0.02  # δ of the IRLS weights: colour residuals below it count as this large
+LAMBDA_START = 1e-2
+
+
+def robust_cost(pred: torch.Tensor, rgb: torch.Tensor, mask: torch.Tensor, weight_mask: float) -> float:
+    """``Σ m·|e_rgb| + weight_mask·Σ e_opacity²`` of renders ``pred`` (R, 4) against colours (R, 3), masks (R, 1)."""
+    e = pred - torch.cat([rgb, mask], -1)
+    return float((mask * e[:, :3].abs()).sum() + weight_mask * (e[:, 3] ** 2).sum())
+
+
+def ray_jacobians(render: Callable, frame: torch.Tensor, u: torch.Tensor, v: torch.Tensor, twist: torch.Tensor):
+    """Renders (R, C) of pixels ``u, v`` (R,) of frames ``frame`` (R,) at the correction ``twist`` (6,), and each
+    ray's Jacobian (R, C, 6) with respect to it. The twist is replicated per ray, and a ray's render depends on its
+    own copy only, so the gradient of channel c's sum with respect to the copies holds every ray's row: C backward
+    passes instead of 6 forward-mode ones or R backward ones. ``render`` as in :meth:`PosePolish.round`."""
+    twists = twist.detach().expand(len(frame), 6).clone().requires_grad_(True)
+    pred = render(frame, u, v, twists)
+    C = pred.shape[1]
+    J = torch.stack([torch.autograd.grad(pred[:, c].sum(), twists, retain_graph=c < C - 1)[0] for c in range(C)], 1)
+    return pred.detach(), J
+
+
+class PosePolish:
+    """Levenberg–Marquardt rounds on the trained frames' pose corrections (module doc).
+
+    Args:
+        scene: the training scene (images, labels, K, cameras, train_ids).
+        rays_per_frame: pixels drawn per frame and round.
+        seed: the pixel draws of round k come from ``default_rng((seed, k))``, so a resumed polish draws the same.
+        weight_mask: weight of the opacity residuals (the colour ones have weight 1).
+        lambda_min: floor of the damping λ (relative to diag H; module doc).
+    """
+
+    def __init__(self, scene: Scene, rays_per_frame: int, seed: int, weight_mask: float = 1.0, lambda_min: float = 0.03):
+        labels = scene.labels[scene.train_ids].numpy()
+        pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
+        self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
+        self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)
+        self.lambda_min, self.seed = float(lambda_min), int(seed)
+        self.lam = np.full(len(scene.train_ids), max(LAMBDA_START, self.lambda_min))
+
+    def _rays(self, j: int, rng: np.random.Generator):
+        """Frame ids (R,), pixel columns and rows (R,), colours (R, 3) and masks (R, 1) of trained frame j's draw."""
+        pool, H, W = self.pools[j], *self.scene.hw
+        pix = torch.from_numpy(rng.choice(pool, self.rays_per_frame, replace=len(pool) < self.rays_per_frame))
+        v, u = pix // W, pix % W
+        frame = torch.full((len(pix),), int(self.scene.train_ids[j]))
+        rgb = self.scene.images[frame, v, u].float() / 255.0
+        mask = (self.scene.labels[frame, v, u] > 0).float()[:, None]
+        return frame, u, v, rgb, mask
+
+    def round(self, render: Callable, xi: torch.Tensor, k: int) -> dict[str, float]:
+        """Polish round ``k``: updates the corrections ``xi`` (N, 6) in place for the trained frames.
+
+        ``render(frame_ids (R,), u (R,), v (R,), xi_per_ray (R, 6))`` -> (R, 4) RGB and opacity of those pixels
+        with the given twists (differentiable in them). Returns the fraction of frames whose step was kept and the
+        mean robust cost per ray before the round.
+        """
+        rng = np.random.default_rng((self.seed, k))
+        kept, cost_sum, n_rays = 0, 0.0, 0
+        for j, t in enumerate(self.scene.train_ids):
+            frame, u, v, rgb, mask = self._rays(j, rng)
+            dev = xi.device
+            frame, u, v, rgb, mask = frame.to(dev), u.to(dev), v.to(dev), rgb.to(dev), mask.to(dev)
+            start = xi[int(t)].detach().clone()
+            pred, J = ray_jacobians(render, frame, u, v, start)
+            e = pred - torch.cat([rgb, mask], -1)
+            w = torch.cat([mask.expand(-1, 3) / e[:, :3].abs().clamp(min=COLOUR_FLOOR), torch.full_like(mask, self.weight_mask)], -1)
+            J, e, w = J.double(), e.double(), w.double()
+            H = torch.einsum("rc,rci,rcj->ij", w, J, J)
+            g = torch.einsum("rc,rc,rci->i", w, e, J)
+            before = robust_cost(pred, rgb, mask, self.weight_mask)
+            step = -torch.linalg.solve(H + float(self.lam[j]) * torch.diag(torch.diag(H).clamp(min=1e-12)), g)
+            with torch.no_grad():
+                candidate = start + step.to(start.dtype)
+                after = robust_cost(render(frame, u, v, candidate.expand(len(frame), 6)), rgb, mask, self.weight_mask)
+                if after < before:
+                    xi[int(t)] = candidate
+                    self.lam[j] = max(self.lam[j] / 3.0, self.lambda_min)
+                    kept += 1
+                else:
+                    self.lam[j] = min(self.lam[j] * 4.0, 1e4)
+            cost_sum, n_rays = cost_sum + before, n_rays + len(frame)
+        return {"kept": kept / max(len(self.scene.train_ids), 1), "cost": cost_sum / max(n_rays, 1)}
+
+    def state_dict(self) -> dict:
+        return {"lambda": self.lam.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        lam = np.asarray(state["lambda"], float)
+        if lam.shape != self.lam.shape:
+            raise ValueError(f"pose polish state has {lam.size} frames, the scene trains {self.lam.size}")
+        self.lam = lam
