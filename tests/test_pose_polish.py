@@ -5,7 +5,7 @@ import math
 import numpy as np
 import torch
 
-from hhor.neus.data import Scene, pixel_rays
+from hhor.neus.data import Scene, look_at_origin, pixel_rays
 from hhor.neus.fields import make_field
 from hhor.neus.pose_polish import PosePolish, ray_jacobians
 from hhor.neus.poses import se3_exp
@@ -14,18 +14,9 @@ from hhor.neus.renderer import NeuSRenderer
 
 def _ring_cameras(n: int, radius: float = 3.0) -> torch.Tensor:
     """(n, 4, 4) camera-to-world on a ring about the origin, looking at it (the y axis is up)."""
-    c2w = []
-    for i in range(n):
-        a = 2 * math.pi * i / n
-        centre = np.array([radius * math.sin(a), 0.3 * math.cos(3 * a), -radius * math.cos(a)])
-        fwd = -centre / np.linalg.norm(centre)
-        right = np.cross([0, 1.0, 0], fwd)
-        right /= np.linalg.norm(right)
-        T = np.eye(4)
-        T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
-        T[:3, 3] = centre
-        c2w.append(T)
-    return torch.tensor(np.stack(c2w), dtype=torch.float32)
+    angles = 2 * math.pi * np.arange(n) / n
+    centres = np.stack([radius * np.sin(angles), 0.3 * np.cos(3 * angles), -radius * np.cos(angles)], 1)
+    return torch.tensor(np.stack([look_at_origin(c) for c in centres]), dtype=torch.float32)
 
 
 def _textured_ball(rays_o: torch.Tensor, rays_d: torch.Tensor) -> torch.Tensor:

@@ -181,6 +181,18 @@ def sphere_footprint(K: torch.Tensor, c2w: torch.Tensor, hw: tuple[int, int], ra
     return out
 
 
+def look_at_origin(centre: np.ndarray) -> np.ndarray:
+    """Camera-to-world (4, 4) of a camera at ``centre`` (3,) looking at the origin: z forward, x right of it
+    against the world's y axis, y = z × x."""
+    fwd = -centre / np.linalg.norm(centre)
+    right = np.cross([0, 1.0, 0], fwd)
+    right /= np.linalg.norm(right)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
+    T[:3, 3] = centre
+    return T
+
+
 def toy_scene(n_frames: int = 6, size: int = 24) -> Scene:
     """A tiny unit-sphere-normalised scene for tests and benchmarks: a red ball (object, label 2) of radius 0.4
     seen by ``n_frames`` ``size``×``size`` cameras on a ring of radius 3; frame 3 is held out."""
@@ -190,12 +202,7 @@ def toy_scene(n_frames: int = 6, size: int = 24) -> Scene:
     for i in range(n_frames):
         a = 2 * math.pi * i / n_frames
         centre = np.array([3 * math.sin(a), 0.0, -3 * math.cos(a)])
-        fwd = -centre / np.linalg.norm(centre)
-        right = np.cross([0, 1.0, 0], fwd)
-        right /= np.linalg.norm(right)
-        T = np.eye(4)
-        T[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], 1)
-        T[:3, 3] = centre
+        T = look_at_origin(centre)
         d = np.stack([(u - size / 2) / K[0, 0].item(), (v - size / 2) / K[1, 1].item(), np.ones_like(u)], -1) @ T[:3, :3].T
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         b = (d * centre).sum(-1)
