@@ -1,9 +1,10 @@
 """Pose polish: Levenberg–Marquardt on each trained frame's se(3) correction against the frozen scene.
 
 Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (README, camera
-step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which a few
-Gauss–Newton rounds solve far better than Adam's steps, whose pose gradient comes from about ten rays per frame
-and step. One round (:meth:`PosePolish.round`):
+step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which
+Gauss–Newton rounds solve from a thousand rays of the frame at once; Adam's steps on it see about ten rays per
+frame each (on the 3° bench 8 rounds ended below 600 Adam steps on 3 of 4 objects, level on the fourth: README).
+One round (:meth:`PosePolish.round`):
 
 1. draws ``rays_per_frame`` pixels of each trained frame from its foreground and a band of background around the
    silhouette (``BAND``; the pixels whose colour or opacity change with the pose);
@@ -92,9 +93,7 @@ class PosePolish:
         rng = np.random.default_rng((self.seed, k))
         kept, cost_sum, n_rays = 0, 0.0, 0
         for j, t in enumerate(self.scene.train_ids):
-            frame, u, v, rgb, mask = self._rays(j, rng)
-            dev = xi.device
-            frame, u, v, rgb, mask = frame.to(dev), u.to(dev), v.to(dev), rgb.to(dev), mask.to(dev)
+            frame, u, v, rgb, mask = (a.to(xi.device) for a in self._rays(j, rng))
             start = xi[int(t)].detach().clone()
             pred, J = ray_jacobians(render, frame, u, v, start)
             e = pred - torch.cat([rgb, mask], -1)
