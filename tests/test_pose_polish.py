@@ -72,7 +72,7 @@ def _project(c2w: torch.Tensor, X: torch.Tensor, K: torch.Tensor) -> torch.Tenso
 
 def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scene():
     """Images rendered at the true cameras, the polish started from cameras turned by about 2° and shifted by 1 % of
-    their distance: after a few rounds the ball's points project where the true cameras put them, to a tenth of a
+    their distance: after its rounds the ball's points project where the true cameras put them, to a fifth of a
     pixel (from 1.5–3 px), and the rotation errors shrink. (What stays is the valley the module doc names: a
     lateral shift and a pan that move the image alike.)"""
     n, size = 4, 48
@@ -104,14 +104,21 @@ def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scen
         return np.degrees([torch.linalg.matrix_norm(se3_exp(xi[t])[:3, :3] - se3_exp(xi_true[t])[:3, :3]).item() / math.sqrt(2)
                            for t in range(n)])
 
-    polish = PosePolish(scene, 600, seed=0)
+    polish = PosePolish(scene, 600, 16, seed=0)
     xi = torch.zeros(n, 6)
     assert image_error(xi).min() > 1.0 and rotation_error(xi).min() > 1.0
-    costs = [polish.round(render, xi, k)["cost"] for k in range(10)]
+    costs = [polish.round(render, xi, k)["cost"] for k in range(16)]
     assert costs[-1] < 0.5 * costs[0]
     assert image_error(xi).max() < 0.2, image_error(xi)
     assert np.median(rotation_error(xi)) < 0.5, rotation_error(xi)
-    # the damping is kept per frame, never below its floor, and survives a save
-    again = PosePolish(scene, 600, seed=0)
-    again.load_state_dict(polish.state_dict())
-    assert np.array_equal(again.lam, polish.lam) and polish.lam.min() >= polish.lambda_min
+    # the result is the mean of the corrections after rounds 8..15: a longer polish draws the same rounds first
+    longer, chain, after = PosePolish(scene, 600, 40, seed=0), torch.zeros(n, 6), []
+    for k in range(16):
+        longer.round(render, chain, k)
+        after.append(chain.clone())
+    assert torch.allclose(xi, torch.stack(after[8:]).mean(0), atol=1e-6) and not torch.allclose(xi, after[-1], atol=1e-6)
+    # the damping is kept per frame, never below its floor, and it and the running sum survive a save
+    again = PosePolish(scene, 600, 40, seed=0)
+    again.load_state_dict(longer.state_dict())
+    assert np.array_equal(again.lam, longer.lam) and longer.lam.min() >= longer.lambda_min
+    assert again.count == 0 and torch.equal(again.total, longer.total)

@@ -19,6 +19,10 @@ One round (:meth:`PosePolish.round`):
 ``λ_t`` never falls below ``lambda_min``: the images barely tell a lateral camera translation from the pan/tilt
 that moves the object alike (only the parallax across the object's depth, under a pixel here), and undamped steps
 let each camera wander along that valley from round to round with the drawn rays.
+
+Each round's draw is another sample of the frame's pixels, so the corrections jump about the optimum from round to
+round. The polish therefore ends with the mean of the corrections after each of its second half of rounds
+(iterate averaging), which the rounds themselves never start from.
 """
 
 from __future__ import annotations
@@ -60,18 +64,22 @@ class PosePolish:
     Args:
         scene: the training scene (images, labels, K, cameras, train_ids).
         rays_per_frame: pixels drawn per frame and round.
+        rounds: rounds the polish runs; the last writes the mean of the second half's corrections.
         seed: the pixel draws of round k come from ``default_rng((seed, k))``, so a resumed polish draws the same.
         weight_mask: weight of the opacity residuals (the colour ones have weight 1).
         lambda_min: floor of the damping λ (relative to diag H; module doc).
     """
 
-    def __init__(self, scene: Scene, rays_per_frame: int, seed: int, weight_mask: float = 1.0, lambda_min: float = 0.03):
+    def __init__(self, scene: Scene, rays_per_frame: int, rounds: int, seed: int, weight_mask: float = 1.0, lambda_min: float = 0.03):
         labels = scene.labels[scene.train_ids].numpy()
         pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
         self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
         self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)
         self.lambda_min, self.seed = float(lambda_min), int(seed)
         self.lam = np.full(len(scene.train_ids), max(LAMBDA_START, self.lambda_min))
+        self.rounds, self.average_from = int(rounds), int(rounds) // 2
+        self.total = torch.zeros(len(scene.train_ids), 6, dtype=torch.float64)  # Σ of the corrections after the averaged rounds
+        self.count = 0
 
     def _rays(self, j: int, rng: np.random.Generator):
         """Frame ids (R,), pixel columns and rows (R,), colours (R, 3) and masks (R, 1) of trained frame j's draw."""
@@ -84,7 +92,8 @@ class PosePolish:
         return frame, u, v, rgb, mask
 
     def round(self, render: Callable, xi: torch.Tensor, k: int) -> dict[str, float]:
-        """Polish round ``k``: updates the corrections ``xi`` (N, 6) in place for the trained frames.
+        """Polish round ``k``: updates the corrections ``xi`` (N, 6) in place for the trained frames; after the last
+        round (``k = rounds − 1``) they hold the mean of those after rounds ``rounds // 2`` to ``rounds − 1``.
 
         ``render(frame_ids (R,), u (R,), v (R,), xi_per_ray (R, 6))`` -> (R, 4) RGB and opacity of those pixels
         with the given twists (differentiable in them). Returns the fraction of frames whose step was kept and the
@@ -113,13 +122,20 @@ class PosePolish:
                 else:
                     self.lam[j] = min(self.lam[j] * 4.0, 1e4)
             cost_sum, n_rays = cost_sum + before, n_rays + len(frame)
+        ids = torch.as_tensor(self.scene.train_ids, device=xi.device)
+        if k >= self.average_from:
+            self.total += xi[ids].detach().double().cpu()
+            self.count += 1
+        if k == self.rounds - 1 and self.count:
+            with torch.no_grad():
+                xi[ids] = (self.total / self.count).to(xi)
         return {"kept": kept / max(len(self.scene.train_ids), 1), "cost": cost_sum / max(n_rays, 1)}
 
     def state_dict(self) -> dict:
-        return {"lambda": self.lam.copy()}
+        return {"lambda": self.lam.copy(), "total": self.total.clone(), "count": self.count}
 
     def load_state_dict(self, state: dict) -> None:
         lam = np.asarray(state["lambda"], float)
         if lam.shape != self.lam.shape:
             raise ValueError(f"pose polish state has {lam.size} frames, the scene trains {self.lam.size}")
-        self.lam = lam
+        self.lam, self.total, self.count = lam, state["total"].double(), int(state["count"])

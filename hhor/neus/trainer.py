@@ -149,7 +149,7 @@ class Trainer:
         self.total_iterations = cfg.iterations + self.polish_iterations
         self.pose_polish = None
         if self.polish_iterations:
-            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, cfg.seed)
+            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.c2w = scene.c2w.to(self.device)
