@@ -117,8 +117,11 @@ def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scen
         longer.round(render, chain, k)
         after.append(chain.clone())
     assert torch.allclose(xi, torch.stack(after[8:]).mean(0), atol=1e-6) and not torch.allclose(xi, after[-1], atol=1e-6)
-    # the damping is kept per frame, never below its floor, and it and the running sum survive a save
-    again = PosePolish(scene, 600, 40, seed=0)
-    again.load_state_dict(longer.state_dict())
-    assert np.array_equal(again.lam, longer.lam) and longer.lam.min() >= longer.lambda_min
-    assert again.count == 0 and torch.equal(again.total, longer.total)
+    # the damping is kept per frame, never below its floor, and survives a save; so does the running sum, unless
+    # the state comes from a polish of another number of rounds
+    assert polish.lam.min() >= polish.lambda_min and polish.count == 8
+    same, other = PosePolish(scene, 600, 16, seed=0), PosePolish(scene, 600, 40, seed=0)
+    same.load_state_dict(polish.state_dict())
+    other.load_state_dict(polish.state_dict())
+    assert np.array_equal(same.lam, polish.lam) and np.array_equal(other.lam, polish.lam)
+    assert same.count == 8 and torch.equal(same.total, polish.total) and other.count == 0 and not other.total.any()

@@ -132,10 +132,15 @@ class PosePolish:
         return {"kept": kept / max(len(self.scene.train_ids), 1), "cost": cost_sum / max(n_rays, 1)}
 
     def state_dict(self) -> dict:
-        return {"lambda": self.lam.copy(), "total": self.total.clone(), "count": self.count}
+        return {"lambda": self.lam.copy(), "total": self.total.clone(), "count": self.count, "rounds": self.rounds}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restores the damping and the running sum. A state saved by a polish of another number of rounds (the
+        config changed between runs) keeps its damping but not its sum, which covered another second half: the
+        mean is then taken over the rounds run from here on that fall in this polish's second half."""
         lam = np.asarray(state["lambda"], float)
         if lam.shape != self.lam.shape:
             raise ValueError(f"pose polish state has {lam.size} frames, the scene trains {self.lam.size}")
-        self.lam, self.total, self.count = lam, state["total"].double(), int(state["count"])
+        self.lam = lam
+        if state.get("rounds") == self.rounds:
+            self.total, self.count = state["total"].double(), int(state["count"])
