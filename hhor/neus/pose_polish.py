@@ -3,7 +3,7 @@
 Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (README, camera
 step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which
 Gauss–Newton rounds solve from a thousand rays of the frame at once; Adam's steps on it see about ten rays per
-frame each (on the 3° bench 8 rounds ended below 600 Adam steps on 3 of 4 objects, level on the fourth: README).
+frame each (on the 3° bench 12 rounds ended below 600 Adam steps on 3 of 4 objects, level on the fourth: README).
 One round (:meth:`PosePolish.round`):
 
 1. draws ``rays_per_frame`` pixels of each trained frame from its foreground and a band of background around the
@@ -37,12 +37,10 @@ from hhor.neus.sampler import silhouette_band
 
 BAND = 0.04  # width of the background band around the hand+object silhouette, a fraction of min(H, W)
 COLOUR_FLOOR = 0.02  # δ of the IRLS weights: colour residuals below it count as this large
-LAMBDA_START = 1e-2
 
 
-def robust_cost(pred: torch.Tensor, rgb: torch.Tensor, mask: torch.Tensor, weight_mask: float) -> float:
-    """``Σ m·|e_rgb| + weight_mask·Σ e_opacity²`` of renders ``pred`` (R, 4) against colours (R, 3), masks (R, 1)."""
-    e = pred - torch.cat([rgb, mask], -1)
+def robust_cost(e: torch.Tensor, mask: torch.Tensor, weight_mask: float) -> float:
+    """``Σ m·|e_rgb| + weight_mask·Σ e_opacity²`` of residuals ``e`` (R, 4) (render − (colour, mask)), masks (R, 1)."""
     return float((mask * e[:, :3].abs()).sum() + weight_mask * (e[:, 3] ** 2).sum())
 
 
@@ -76,7 +74,7 @@ class PosePolish:
         self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
         self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)
         self.lambda_min, self.seed = float(lambda_min), int(seed)
-        self.lam = np.full(len(scene.train_ids), max(LAMBDA_START, self.lambda_min))
+        self.lam = np.full(len(scene.train_ids), self.lambda_min)
         self.rounds, self.average_from = int(rounds), int(rounds) // 2
         self.total = torch.zeros(len(scene.train_ids), 6, dtype=torch.float64)  # Σ of the corrections after the averaged rounds
         self.count = 0
@@ -105,16 +103,17 @@ class PosePolish:
             frame, u, v, rgb, mask = (a.to(xi.device) for a in self._rays(j, rng))
             start = xi[int(t)].detach().clone()
             pred, J = ray_jacobians(render, frame, u, v, start)
-            e = pred - torch.cat([rgb, mask], -1)
+            target = torch.cat([rgb, mask], -1)
+            e = pred - target
             w = torch.cat([mask.expand(-1, 3) / e[:, :3].abs().clamp(min=COLOUR_FLOOR), torch.full_like(mask, self.weight_mask)], -1)
             J, e, w = J.double(), e.double(), w.double()
             H = torch.einsum("rc,rci,rcj->ij", w, J, J)
             g = torch.einsum("rc,rc,rci->i", w, e, J)
-            before = robust_cost(pred, rgb, mask, self.weight_mask)
+            before = robust_cost(e, mask, self.weight_mask)
             step = -torch.linalg.solve(H + float(self.lam[j]) * torch.diag(torch.diag(H).clamp(min=1e-12)), g)
             with torch.no_grad():
                 candidate = start + step.to(start.dtype)
-                after = robust_cost(render(frame, u, v, candidate.expand(len(frame), 6)), rgb, mask, self.weight_mask)
+                after = robust_cost(render(frame, u, v, candidate.expand(len(frame), 6)) - target, mask, self.weight_mask)
                 if after < before:
                     xi[int(t)] = candidate
                     self.lam[j] = max(self.lam[j] / 3.0, self.lambda_min)
