@@ -28,10 +28,10 @@ def workdir(tmp_path_factory):
     return work
 
 
-def _snakemake(work, *targets, check=True):
-    # targets first: --configfile takes several values
+def _snakemake(work, *targets, configs=()):
+    # targets first: --configfile takes several values (later files override earlier ones)
     cmd = [str(SNAKEMAKE), *targets, "-s", str(ROOT / "Snakefile"), "--cores", "2",
-           "--configfile", str(ROOT / "config/profiles/quick.yaml"), "tiny.yaml"]
+           "--configfile", str(ROOT / "config/profiles/quick.yaml"), "tiny.yaml", *configs]
     return subprocess.run(cmd, cwd=work, capture_output=True, text=True, check=False)
 
 
@@ -107,3 +107,28 @@ def test_real_capture_with_groundtruth_cameras_is_refused(workdir, tmp_path):
     run = subprocess.run(tracked, cwd=workdir, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert "fit_hand" in run.stdout and "make_masks" in run.stdout
+
+
+def test_own_capture_runs_the_full_method_to_a_closed_object(workdir, tmp_path):
+    """A user's capture (a video and a background photo, no ground truth) through the tracked path: MediaPipe
+    keypoints, the hand fit's cameras, the estimated masks, NeuS, the mesh, the cut and the fill."""
+    cap = tmp_path / "mine"
+    cap.mkdir()
+    rendered = workdir / "data" / "synthetic" / "bottle"  # rendered by the first test: used as a plain video here
+    shutil.copy(rendered / "video.mp4", cap / "video.mp4")
+    shutil.copy(rendered / "bg.png", cap / "bg.png")
+    (workdir / "own.tsv").write_text(f"id\tname\tsubset\thas_gt\tsource\nmine\tMine\tdaily\tfalse\t{cap}\n")
+    (workdir / "own.yaml").write_text(yaml.safe_dump({"dataset": {"objects": "own.tsv", "only": []}}))
+    run = _snakemake(workdir, "results/mine/neus/vanilla/object_filled.ply",
+                     configs=[str(ROOT / "config/profiles/tracked.yaml"), "own.yaml"])
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = workdir / "results" / "mine"
+    cameras = np.load(out / "hand" / "cameras.npz")
+    assert cameras["w2c"].shape == (12, 4, 4) and cameras["observed"].sum() >= 2
+    metrics = json.loads((out / "hand" / "metrics.json").read_text())
+    assert metrics["detector"] == "mediapipe" and "rotation_error_deg_median" not in metrics  # no GT to score against
+    assert len(list((out / "masks" / "labels").glob("*.png"))) == 12
+    import trimesh
+
+    filled = trimesh.load(out / "neus" / "vanilla" / "object_filled.ply")
+    assert filled.is_watertight and len(filled.faces) > 100
