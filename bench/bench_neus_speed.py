@@ -9,7 +9,7 @@ interleaved in one process (rounds of ``--iterations`` steps each, best round re
 Prints wall-clock it/s, process CPU seconds per iteration, and the ratio to ``mlp`` with the same settings, for each
 batch size in ``--rays`` (default 256 and the default profile's 512). On CPU the ``grid`` backend runs the fused
 kernels of :mod:`hhor.neus.trilinear` and :class:`~hhor.neus.optim.RowSparseAdam`; ``--torch-ops`` measures it with
-the plain PyTorch formulation instead (what the CUDA path runs).
+the plain PyTorch formulation instead (what the CUDA path runs). ``--device cuda`` runs both backends on the GPU.
 """
 
 import argparse
@@ -36,6 +36,7 @@ def main() -> None:
     ap.add_argument("--backends", nargs="+", default=["grid", "mlp"])
     ap.add_argument("--no-skip", action="store_true", help="only the configured settings, not also the all-samples run")
     ap.add_argument("--torch-ops", action="store_true", help="grid and optimiser without the fused CPU kernels")
+    ap.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="where the trainings run (cuda: torch ops)")
     args = ap.parse_args()
     if args.torch_ops:
         MultiResGrid.fused_cpu = RowSparseAdam.fused_cpu = False
@@ -47,7 +48,7 @@ def main() -> None:
     for rays, (setting, over) in ((r, so) for r in args.rays for so in settings):
         for backend in args.backends:
             cfg = replace(base, backend=backend, batch_rays=rays, n_samples=args.samples[0], n_importance=args.samples[1],
-                          up_sample_steps=2 if args.samples[1] else 0, iterations=10**6, device="cpu", **over)
+                          up_sample_steps=2 if args.samples[1] else 0, iterations=10**6, device=args.device, **over)
             trainer = Trainer(toy_scene(size=64), cfg, "vanilla", f"{tmp.name}/{rays}_{setting}_{backend}")
             for _ in range(20 if backend == "grid" else 3):  # warm-up: past the first steps where the sphere fills the view
                 trainer.step()
@@ -58,11 +59,13 @@ def main() -> None:
             w0, c0, kept = time.perf_counter(), time.process_time(), 0.0
             for _ in range(args.iterations):
                 kept += trainer.step()["kept"]
+            if args.device == "cuda":
+                torch.cuda.synchronize()
             wall, cpu = (time.perf_counter() - w0) / args.iterations, (time.process_time() - c0) / args.iterations
             if wall < best[key][0]:
                 best[key] = (wall, cpu, kept / args.iterations)
-    print(f"samples {sum(args.samples)}  threads {args.threads}  skip_weight {base.skip_weight}  eikonal_fraction "
-          f"{base.eikonal_fraction}  grid kernels {'torch ops' if args.torch_ops else 'fused (CPU)'}  "
+    print(f"device {args.device}  samples {sum(args.samples)}  threads {args.threads}  skip_weight {base.skip_weight}  eikonal_fraction "
+          f"{base.eikonal_fraction}  grid kernels {'torch ops' if args.torch_ops or args.device == 'cuda' else 'fused (CPU)'}  "
           f"(best of {args.rounds} rounds x {args.iterations} its)")
     print(f"{'rays':>5s} {'setting':8s} {'backend':8s} {'it/s':>8s} {'cpu s/it':>9s} {'kept':>6s} {'x mlp':>7s}")
     for (rays, setting, backend), (wall, cpu, kept) in best.items():

@@ -404,6 +404,29 @@ def test_the_pose_polish_refines_the_corrections_alone_against_the_frozen_scene(
         _tiny_trainer(tmp_path / "n", "camera", iterations=10, pose_polish=-1)
 
 
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])  # the CUDA path runs where a GPU is
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_ours_trains_on_the_device_and_its_checkpoint_meshes_on_cpu(tmp_path, device):
+    """``neus.device`` puts the model, the pose corrections and the rays on the device; all three steps of ``ours``
+    train there; the checkpoint, restored on the CPU as the mesh rule does on a machine without a GPU, gives the
+    same SDF and pose corrections."""
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=4, pose_lr=1e-2, device=device), "ours", tmp_path)
+    assert {p.device.type for p in [*trainer.model.parameters(), *trainer.poses.parameters()]} == {device}
+    for _ in range(4):
+        assert np.isfinite(trainer.step()["loss"])
+    assert trainer.poses.xi.abs().sum() > 0
+    trainer.save(tmp_path / "checkpoint.pt")
+    restored = build_trainer(tmp_path / "checkpoint.pt", TINY)
+    assert restored.device.type == "cpu"
+    x = torch.rand(256, 3) * 1.6 - 0.8
+    with torch.no_grad():
+        here = trainer.model.field.sdf(x.to(trainer.device)).cpu()
+        assert torch.allclose(restored.model.field.sdf(x), here, atol=1e-5)
+    assert torch.equal(restored.poses.xi.detach(), trainer.poses.xi.detach().cpu())
+
+
 def test_resume_continues_iteration_count(tmp_path):
     trainer = _tiny_trainer(tmp_path, "camera", iterations=10)
     trainer.train(iterations=5, progress_bar=False)
