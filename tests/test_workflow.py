@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,9 +113,11 @@ def test_real_capture_with_groundtruth_cameras_is_refused(workdir, tmp_path):
 def test_own_capture_runs_the_full_method_to_a_closed_object(workdir, tmp_path):
     """A user's capture (a video and a background photo, no ground truth) through the tracked path: MediaPipe
     keypoints, the hand fit's cameras, the estimated masks, NeuS, the mesh, the cut and the fill."""
+    render = _snakemake(workdir, "data/synthetic/bottle/video.mp4")  # the first test's render (nothing to do after it)
+    assert render.returncode == 0, render.stderr[-3000:]
     cap = tmp_path / "mine"
     cap.mkdir()
-    rendered = workdir / "data" / "synthetic" / "bottle"  # rendered by the first test: used as a plain video here
+    rendered = workdir / "data" / "synthetic" / "bottle"  # used as a plain video here
     shutil.copy(rendered / "video.mp4", cap / "video.mp4")
     shutil.copy(rendered / "bg.png", cap / "bg.png")
     (workdir / "own.tsv").write_text(f"id\tname\tsubset\thas_gt\tsource\nmine\tMine\tdaily\tfalse\t{cap}\n")
@@ -128,7 +131,5 @@ def test_own_capture_runs_the_full_method_to_a_closed_object(workdir, tmp_path):
     metrics = json.loads((out / "hand" / "metrics.json").read_text())
     assert metrics["detector"] == "mediapipe" and "rotation_error_deg_median" not in metrics  # no GT to score against
     assert len(list((out / "masks" / "labels").glob("*.png"))) == 12
-    import trimesh
-
     filled = trimesh.load(out / "neus" / "vanilla" / "object_filled.ply")
     assert filled.is_watertight and len(filled.faces) > 100
