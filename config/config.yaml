@@ -108,8 +108,9 @@ neus:
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (README, camera step)
   pose_polish: 0         # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
                         # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish): 12 took the
-                        # 3° bench from 1.12–1.27° to 0.89–0.97° on its 4 objects in 7.6 min more, not the mesh (README)
-  pose_polish_rays: 1024  # pixels per frame and polish round (foreground and a band of background around the silhouette)
+                        # 3° bench from 1.12–1.27° to 0.84–0.97° on its 4 objects in about 4 min more, not the mesh (README)
+  pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
+                         # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
                         # hand-canonical frame (README, "The gauge of the per-frame parameters")

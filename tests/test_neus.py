@@ -376,31 +376,31 @@ def test_a_trainer_called_again_goes_on_without_reloading_its_save(tmp_path):
 
 
 def test_the_pose_polish_refines_the_corrections_alone_against_the_frozen_scene(tmp_path):
-    """``neus.pose_polish`` 2 after 10 iterations: two Levenberg–Marquardt rounds, one trainer iteration each, in
+    """``neus.pose_polish`` 2 after 30 iterations: two Levenberg–Marquardt rounds, one trainer iteration each, in
     which the scene does not change and the corrections do; ``train`` runs them, saves after each, and a resumed
     trainer finishes them with the damping it had. A variant without corrections has none; bad settings name
     themselves."""
-    trainer = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=2, pose_polish_rays=64, pose_lr=1e-2)
-    assert trainer.total_iterations == 12
-    trainer.train(iterations=11, progress_bar=False)
+    trainer = _tiny_trainer(tmp_path, "camera", iterations=30, pose_polish=2, pose_polish_rays=256, pose_lr=1e-2)
+    assert trainer.total_iterations == 32
+    trainer.train(iterations=31, progress_bar=False)
     assert trainer.polishing() and trainer.progress() == 1.0
     saved = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
-    assert saved["iteration"] == 11 and saved["pose_polish"]["lambda"].shape == (len(trainer.scene.train_ids),)
+    assert saved["iteration"] == 31 and saved["pose_polish"]["lambda"].shape == (len(trainer.scene.train_ids),)
     scene = {k: v.clone() for k, v in trainer.model.state_dict().items()}
     poses = trainer.poses.xi.detach().clone()
-    resumed = _tiny_trainer(tmp_path, "camera", iterations=10, pose_polish=2, pose_polish_rays=64, pose_lr=1e-2)
+    resumed = _tiny_trainer(tmp_path, "camera", iterations=30, pose_polish=2, pose_polish_rays=256, pose_lr=1e-2)
     resumed.load(tmp_path / "checkpoint.pt")
     assert np.array_equal(resumed.pose_polish.lam, trainer.pose_polish.lam)
     stats = resumed.train(progress_bar=False)
-    assert stats["iterations"] == 12 and 0.0 <= stats["polish_kept"] <= 1.0 and stats["polish_cost"] > 0
+    assert stats["iterations"] == 32 and 0.0 <= stats["polish_kept"] <= 1.0 and stats["polish_cost"] > 0
     assert all(torch.equal(v, resumed.model.state_dict()[k]) for k, v in scene.items())
     assert all(p.requires_grad for p in resumed.model.parameters())  # unfrozen again for whatever comes next
     assert not torch.equal(resumed.poses.xi.detach(), poses)
     assert torch.equal(resumed.poses.xi.detach()[resumed.scene.holdout_ids], poses[resumed.scene.holdout_ids])  # trained frames only
-    restored = build_trainer(tmp_path / "checkpoint.pt", replace(TINY, iterations=10, pose_polish=2))  # as the mesh rule does
+    restored = build_trainer(tmp_path / "checkpoint.pt", replace(TINY, iterations=30, pose_polish=2))  # as the mesh rule does
     assert torch.equal(restored.poses.xi.detach(), resumed.poses.xi.detach())
     assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=2).total_iterations == 10
-    with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(rounds\) and neus.pose_polish_rays >= 1, got -1 and 1024"):
+    with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(rounds\) and neus.pose_polish_rays >= 1, got -1 and 512"):
         _tiny_trainer(tmp_path / "n", "camera", iterations=10, pose_polish=-1)
 
 

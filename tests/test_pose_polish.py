@@ -7,7 +7,7 @@ import torch
 
 from hhor.neus.data import Scene, look_at_origin, pixel_rays
 from hhor.neus.fields import make_field
-from hhor.neus.pose_polish import PosePolish, ray_jacobians
+from hhor.neus.pose_polish import GRADIENT_FLOOR, PosePolish, gradient_draw_weights, ray_jacobians
 from hhor.neus.poses import se3_exp
 from hhor.neus.renderer import NeuSRenderer
 
@@ -125,3 +125,21 @@ def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scen
     other.load_state_dict(polish.state_dict())
     assert np.array_equal(same.lam, polish.lam) and np.array_equal(other.lam, polish.lam)
     assert same.count == 8 and torch.equal(same.total, polish.total) and other.count == 0 and not other.total.any()
+
+
+def test_polish_draws_pixels_in_proportion_to_the_image_gradient_plus_a_floor():
+    """A vertical step from black to white between columns 14 and 15 of a 20×30 image: the Sobel gradient is half
+    the step on those two columns and 0 elsewhere, so they get 0.5 + floor · mean and every other pixel the floor
+    alone (mean = 2 · 0.5 / 30 per pixel). A flat image, or a pool without gradient, is drawn uniformly; a pool that
+    leaves the edge out is normalised over what it holds."""
+    h, w = 20, 30
+    image = np.zeros((h, w, 3), np.uint8)
+    image[:, 15:] = 255
+    pool = np.arange(h * w)
+    floor = GRADIENT_FLOOR * (2 * 0.5 / w)
+    expected = np.where(np.isin(pool % w, [14, 15]), 0.5 + floor, floor)
+    assert np.allclose(gradient_draw_weights(image, pool), expected / expected.sum())
+    flat = np.full((h, w, 3), 90, np.uint8)
+    assert np.allclose(gradient_draw_weights(flat, pool), 1.0 / pool.size)
+    left = pool[pool % w < 10]
+    assert np.allclose(gradient_draw_weights(image, left), 1.0 / left.size)

@@ -2,12 +2,15 @@
 
 Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (README, camera
 step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which
-Gauss–Newton rounds solve from a thousand rays of the frame at once; Adam's steps on it see about ten rays per
+Gauss–Newton rounds solve from hundreds of rays of the frame at once; Adam's steps on it see about ten rays per
 frame each (on the 3° bench 12 rounds ended below 600 Adam steps on 3 of 4 objects, level on the fourth: README).
 One round (:meth:`PosePolish.round`):
 
 1. draws ``rays_per_frame`` pixels of each trained frame from its foreground and a band of background around the
-   silhouette (``BAND``; the pixels whose colour or opacity change with the pose);
+   silhouette (``BAND``; the pixels whose colour or opacity change with the pose), with replacement and with
+   probability proportional to the image's gradient magnitude plus ``GRADIENT_FLOOR`` times its mean over the
+   pool (:func:`gradient_draw_weights`): a pixel's rows of the Jacobian scale with the image gradient there, so
+   textured pixels and edges say the most about the pose, and flat ones almost nothing;
 2. renders them without sample jitter with the frame's twist replicated per ray, so that ray r depends only on its
    own copy: the backward passes of the four channel sums of (RGB, opacity) give every ray's 4×6 Jacobian ``J_r``;
 3. weights the colour residuals ``1 / max(|e|, δ)`` on foreground rays (iteratively reweighted least squares for
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import cv2
 import numpy as np
 import torch
 
@@ -37,6 +41,18 @@ from hhor.neus.sampler import silhouette_band
 
 BAND = 0.04  # width of the background band around the hand+object silhouette, a fraction of min(H, W)
 COLOUR_FLOOR = 0.02  # δ of the IRLS weights: colour residuals below it count as this large
+GRADIENT_FLOOR = 0.1  # draw weight of a pixel = |∇I| + GRADIENT_FLOOR · mean |∇I| over its frame's pool
+
+
+def gradient_draw_weights(image: np.ndarray, pool: np.ndarray) -> np.ndarray:
+    """Draw probabilities (P,) of the pixels ``pool`` (P,) (flat indices) of ``image`` (H, W, 3) uint8: the grey
+    level's Sobel gradient magnitude (per unit of the [0, 1] range and pixel) plus ``GRADIENT_FLOOR`` times its
+    mean over the pool, normalised; uniform where the pool is flat."""
+    grey = image.astype(np.float32).mean(-1) / 255.0
+    magnitude = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+    w = magnitude.reshape(-1)[pool].astype(np.float64)
+    w = w + GRADIENT_FLOOR * w.mean() if w.size and w.mean() > 0 else np.ones_like(w)
+    return w / w.sum()
 
 
 def robust_cost(e: torch.Tensor, mask: torch.Tensor, weight_mask: float) -> float:
@@ -72,6 +88,8 @@ class PosePolish:
         labels = scene.labels[scene.train_ids].numpy()
         pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
         self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
+        images = scene.images[scene.train_ids].numpy()
+        self.draw_weights = [gradient_draw_weights(image, p) for image, p in zip(images, self.pools)]
         self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)
         self.lambda_min, self.seed = float(lambda_min), int(seed)
         self.lam = np.full(len(scene.train_ids), self.lambda_min)
@@ -82,7 +100,7 @@ class PosePolish:
     def _rays(self, j: int, rng: np.random.Generator):
         """Frame ids (R,), pixel columns and rows (R,), colours (R, 3) and masks (R, 1) of trained frame j's draw."""
         pool, H, W = self.pools[j], *self.scene.hw
-        pix = torch.from_numpy(rng.choice(pool, self.rays_per_frame, replace=len(pool) < self.rays_per_frame))
+        pix = torch.from_numpy(rng.choice(pool, self.rays_per_frame, p=self.draw_weights[j]))
         v, u = pix // W, pix % W
         frame = torch.full((len(pix),), int(self.scene.train_ids[j]))
         rgb = self.scene.images[frame, v, u].float() / 255.0
