@@ -410,13 +410,16 @@ DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])  # the CUDA 
 @pytest.mark.parametrize("device", DEVICES)
 def test_ours_trains_on_the_device_and_its_checkpoint_meshes_on_cpu(tmp_path, device):
     """``neus.device`` puts the model, the pose corrections and the rays on the device; all three steps of ``ours``
-    train there; the checkpoint, restored on the CPU as the mesh rule does on a machine without a GPU, gives the
-    same SDF and pose corrections."""
-    trainer = Trainer(toy_scene(), replace(TINY, iterations=4, pose_lr=1e-2, device=device), "ours", tmp_path)
+    train there, and so does a round of the pose polish; the checkpoint, restored on the CPU as the mesh rule does
+    on a machine without a GPU, gives the same SDF and pose corrections."""
+    cfg = replace(TINY, iterations=4, pose_lr=1e-2, pose_polish=1, pose_polish_rays=64, device=device)
+    trainer = Trainer(toy_scene(), cfg, "ours", tmp_path)
     assert {p.device.type for p in [*trainer.model.parameters(), *trainer.poses.parameters()]} == {device}
     for _ in range(4):
         assert np.isfinite(trainer.step()["loss"])
     assert trainer.poses.xi.abs().sum() > 0
+    assert trainer.polishing() and np.isfinite(trainer.polish_step()["polish_cost"])
+    assert trainer.poses.xi.device.type == device and torch.isfinite(trainer.poses.xi).all()
     trainer.save(tmp_path / "checkpoint.pt")
     restored = build_trainer(tmp_path / "checkpoint.pt", TINY)
     assert restored.device.type == "cpu"
