@@ -88,8 +88,7 @@ class PosePolish:
         labels = scene.labels[scene.train_ids].numpy()
         pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
         self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
-        images = scene.images[scene.train_ids].numpy()
-        self.draw_weights = [gradient_draw_weights(image, p) for image, p in zip(images, self.pools)]
+        self.draw_weights = [gradient_draw_weights(scene.images[int(t)].numpy(), p) for t, p in zip(scene.train_ids, self.pools)]
         self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)
         self.lambda_min, self.seed = float(lambda_min), int(seed)
         self.lam = np.full(len(scene.train_ids), self.lambda_min)
@@ -99,8 +98,8 @@ class PosePolish:
 
     def _rays(self, j: int, rng: np.random.Generator):
         """Frame ids (R,), pixel columns and rows (R,), colours (R, 3) and masks (R, 1) of trained frame j's draw."""
-        pool, H, W = self.pools[j], *self.scene.hw
-        pix = torch.from_numpy(rng.choice(pool, self.rays_per_frame, p=self.draw_weights[j]))
+        W = self.scene.hw[1]
+        pix = torch.from_numpy(rng.choice(self.pools[j], self.rays_per_frame, p=self.draw_weights[j]))
         v, u = pix // W, pix % W
         frame = torch.full((len(pix),), int(self.scene.train_ids[j]))
         rgb = self.scene.images[frame, v, u].float() / 255.0
