@@ -87,11 +87,11 @@ masks:
 neus:
   backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
   grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest);
-                        # 256 was no better at this budget, with 1.25 GB checkpoints (README)
+                        # 256 was no better at this budget, with 1.25 GB checkpoints (bench/RESULTS.md)
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
   iterations: 2000      # default profile: ours trains in 8-10 min with one thread beside another training on this 2-core
-                        # CPU (grid backend); 1000 took half the time at a higher canonical Chamfer (README, "What the speed buys")
+                        # CPU (grid backend); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)
   n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
@@ -101,19 +101,19 @@ neus:
   lr: 1.0e-3            # network weights (paper 5e-4)
   grid_lr: 1.0e-2       # grid features
   pose_lr: 3.0e-4       # per-frame se(3) corrections; 1e-3 gave a larger object CD on GT and on tracked cameras
-                        # (README, camera step), 3e-3 larger still
+                        # (bench/RESULTS.md, camera step), 3e-3 larger still
   pose_decay: 3.0       # decoupled decay of the se(3) corrections towards 0 (AdamW): bounds the random walk of
-                        # the corrections on exact cameras (README, camera step); 10 or more held back 3° corrections
+                        # the corrections on exact cameras (bench/RESULTS.md, camera step); 10 or more held back 3° corrections
   pose_start: 0.0       # fraction of iterations before which the corrections stay 0; 0.3 kept exact cameras from
-                        # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (README, camera step)
+                        # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (bench/RESULTS.md, camera step)
   pose_polish: 0         # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
                         # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish): 12 took the
-                        # 3° bench from 1.12–1.27° to 0.84–0.97° on its 4 objects in about 4 min more, not the mesh (README)
+                        # 3° bench from 1.12–1.27° to 0.84–0.97° on its 4 objects in about 4 min more, not the mesh (bench/RESULTS.md)
   pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
                          # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
-                        # hand-canonical frame (README, "The gauge of the per-frame parameters")
+                        # hand-canonical frame (bench/RESULTS.md, "The gauge of the per-frame parameters")
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
@@ -128,7 +128,7 @@ neus:
   weight_deformation: 10.0
   deformation_model: object_rigid  # object_rigid: one rigid motion of the object per frame, gated by the semantic head's
                          # object probability (hhor.neus.deformation); field: the paper's per-point SE(3) field.
-                         # object_rigid gave the lower table1 Chamfer (14 objects, 0.0158 vs 0.0179; README)
+                         # object_rigid gave the lower table1 Chamfer (14 objects, 0.0158 vs 0.0179; bench/RESULTS.md)
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)
@@ -142,7 +142,7 @@ neus:
 post:
   min_component_fraction: 0.1  # split: keep components with >= this fraction of the largest's area (drops floaters)
   fill_method: fair         # fill: fair (close each hole, refine the patch, fair it to a thin-plate surface) or
-                            # poisson (screened Poisson of the whole object; its fills bulged: README)
+                            # poisson (screened Poisson of the whole object; its fills bulged: bench/RESULTS.md)
   fair_rings: 2             # fill (fair): rings of input vertices around each patch faired with it (the ragged hand/object border)
   sample_points: 100000     # fill (poisson): oriented surface samples (outward face normals) fed to screened Poisson
   poisson_depth: 8          # fill (poisson): Poisson octree depth

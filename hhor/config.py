@@ -122,7 +122,7 @@ class NeusConfig:
     eikonal_fraction: float = 0.25
     lr: float = 1.0e-3
     grid_lr: float = 1.0e-2
-    pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (README)
+    pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (bench/RESULTS.md)
     pose_decay: float = 3.0  # decoupled decay of the se(3) corrections towards 0 (AdamW; bounds Adam's random walk)
     pose_start: float = 0.0  # fraction of iterations before which the corrections stay 0 (lr 0; Adam's moments still accumulate)
     pose_polish: int = 0  # Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after the iterations
