@@ -2,7 +2,7 @@
 
     python bench/bench_neus_quality.py [--objects orange bottle] [--variants ours] [--profile default]
         [--root data/realism/own] [--work results/bench_neus_quality] [--set key=value ...]
-        [--tracked results/bench_hand/own]
+        [--tracked results/bench_hand/own] [--true-slip]
 
 For each object of ``--root`` (a synthetic capture with ``gt/`` and ``gt_mesh.ply``): extract frames, write the
 GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/config.yaml + the profile, then
@@ -17,6 +17,10 @@ the surface the hand covered, which the bare object part lacks.
 of ``bench/bench_hand_fit.py`` instead of the GT cameras: their world frame is the fitted hand's, so only the ICP
 columns are meaningful. ``--masks DIR`` trains on the semantic maps ``DIR/<obj>/labels`` (``make_masks`` outputs)
 instead of the GT maps; the object PSNR is then taken over their object pixels.
+``--true-slip`` (``deformation`` / ``ours`` with ``deformation_model=object_rigid``) starts the object's per-frame
+twists at the capture's true slip (:func:`true_slip_twists`); with ``--set pose_lr=0.0 fix_gauge=false`` they stay
+there and the cameras stay the GT ones: what a perfect slip model would gain, against the same run without the flag
+(twists frozen at zero). Its work directories end in ``_true_slip``.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
@@ -28,8 +32,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 import trimesh
 import yaml
+from scipy.spatial.transform import Rotation
 
 from hhor.config import EvalConfig, NeusConfig, PostConfig, section
 from hhor.eval.evaluate import score_meshes
@@ -37,7 +43,9 @@ from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.frames import extract_frames
 from hhor.neus.data import write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
-from hhor.neus.trainer import train_variant
+from hhor.neus.deformation import ObjectMotion
+from hhor.neus.poses import se3_exp
+from hhor.neus.trainer import Trainer, scene_trainer
 from hhor.post.fill import fill_holes
 from hhor.post.split import OBJECT, split_object, submesh
 
@@ -77,8 +85,48 @@ def post_config() -> PostConfig:
     return section(PostConfig, yaml.safe_load((REPO / "config/config.yaml").read_text())["post"], "post")
 
 
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Twists ξ = (ω, v) (N, 6) of rigid transforms T (N, 4, 4) with ``se3_exp(ξ) = T`` (ω = the rotation vector,
+    v = V(ω)⁻¹ t with V = I + b[ω]× + c[ω]×², the factors of :func:`hhor.neus.poses.se3_exp`)."""
+    w = Rotation.from_matrix(T[:, :3, :3]).as_rotvec()
+    theta = np.linalg.norm(w, axis=1)[:, None, None]
+    zero = np.zeros(len(w))
+    W = np.stack([zero, -w[:, 2], w[:, 1], w[:, 2], zero, -w[:, 0], -w[:, 1], w[:, 0], zero], 1).reshape(-1, 3, 3)  # [ω]×
+    small = theta < 1e-4
+    b = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(theta)) / np.where(small, 1.0, theta**2))
+    c = np.where(small, 1.0 / 6 - theta**2 / 120, (theta - np.sin(theta)) / np.where(small, 1.0, theta**3))
+    V = np.eye(3) + b * W + c * W @ W
+    return np.concatenate([w, np.linalg.solve(V, T[:, :3, 3:])[..., 0]], 1)
+
+
+def true_slip_twists(capture: Path, frames: Path, scale_mat: np.ndarray) -> np.ndarray:
+    """(N, 6) twists of :class:`hhor.neus.deformation.ObjectMotion` that undo a synthetic capture's slip at the
+    extracted frames: the object at frame t sits at ``S_t = object_to_hand_t · grasp⁻¹`` times its grasp pose (where
+    ``gt_mesh.ply`` is), so ``exp(ξ_t) = N⁻¹ S_t⁻¹ N`` in the sphere-normalised frame (``N = scale_mat``)."""
+    gt = np.load(capture / "gt" / "capture.npz")
+    video_frames = json.loads((frames / "frames.json").read_text())["source_indices"]
+    slip = gt["object_to_hand"][video_frames] @ np.linalg.inv(gt["grasp_object_to_hand"])
+    M = np.linalg.inv(scale_mat) @ np.linalg.inv(slip) @ scale_mat
+    xi = se3_log(M)
+    error = np.abs(se3_exp(torch.from_numpy(xi)).numpy() - M).max()
+    if error > 1e-6:
+        raise ArithmeticError(f"se3_log does not invert se3_exp on the slip of {capture}: error {error:.2e}")
+    return xi
+
+
+def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
+    """Start ``trainer``'s object twists at the capture's true slip (:func:`true_slip_twists`)."""
+    motion = trainer.model.deformation
+    if not isinstance(motion, ObjectMotion):
+        raise ValueError(f"--true-slip needs a deformation variant with deformation_model=object_rigid, got "
+                         f"variant {trainer.variant_name!r} with {type(motion).__name__ if motion is not None else 'no deformation'}")
+    xi = true_slip_twists(capture, frames, np.asarray(trainer.scene.scale_mat, np.float64))
+    with torch.no_grad():
+        motion.latents.weight.copy_(torch.from_numpy(xi).to(motion.latents.weight))
+
+
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None,
-        masks: Path | None = None) -> dict:
+        masks: Path | None = None, true_slip: bool = False) -> dict:
     if tracked is None:
         frames, cameras = work / "frames", work / "cameras_gt"
         if not (frames / "frames.json").is_file():
@@ -92,9 +140,14 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     if masks is not None:
         semantics = masks / capture.name / "labels"
         work = work.with_name(f"{work.name}_masks")
+    if true_slip:
+        work = work.with_name(f"{work.name}_true_slip")
     out = work / variant
     w0, c0 = time.perf_counter(), time.process_time()
-    metrics = train_variant(frames, cameras, semantics, out, variant, cfg, threads=threads)
+    trainer = scene_trainer(frames, cameras, semantics, out, variant, cfg, threads)
+    if true_slip:
+        set_true_slip(trainer, capture, frames)  # a resumed run then loads its own twists over these
+    metrics = trainer.write_outputs(trainer.train())
     mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, semantics)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
@@ -120,11 +173,14 @@ def main() -> None:
     parser = neus_bench_parser(__doc__, ["ours"], "results/bench_neus_quality")
     parser.add_argument("--tracked", type=Path, default=None, help="bench_hand_fit work dir whose tracked cameras to train on")
     parser.add_argument("--masks", type=Path, default=None, help="make_masks outputs <DIR>/<obj>/labels to train on instead of the GT maps")
+    parser.add_argument("--true-slip", action="store_true", help="start the object twists (object_rigid) at the capture's true slip")
     args = parser.parse_args()
     cfg = neus_config(args.profile, args.set)
-    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked, args.masks)
+    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked, args.masks,
+                args.true_slip)
             for obj in args.objects for variant in args.variants]
-    print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}")
+    print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}"
+          + ("  object twists from the true slip" if args.true_slip else ""))
     print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
