@@ -175,6 +175,8 @@ def main() -> None:
     parser.add_argument("--masks", type=Path, default=None, help="make_masks outputs <DIR>/<obj>/labels to train on instead of the GT maps")
     parser.add_argument("--true-slip", action="store_true", help="start the object twists (object_rigid) at the capture's true slip")
     args = parser.parse_args()
+    if args.true_slip and args.tracked is not None:
+        parser.error("--true-slip needs the GT cameras: the capture's slip is given in the GT hand frame, not the tracked one")
     cfg = neus_config(args.profile, args.set)
     rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked, args.masks,
                 args.true_slip)
