@@ -16,14 +16,13 @@ correlation of the two over frames (a field that learned the slip gives similar 
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 import trimesh
 
-from bench_neus_quality import neus_config
+from bench_neus_quality import capture_slip, neus_config
 from hhor.neus.trainer import build_trainer
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,10 +36,8 @@ args = ap.parse_args()
 
 print(f"{'object':12s} {'variant':12s} {'learned mm':>10s} {'range':>12s} {'true mm':>8s} {'range':>12s} {'corr':>6s} {'left mm':>8s}")
 for obj in args.objects:
-    capture = np.load(args.captures / obj / "gt" / "capture.npz")
     x = trimesh.sample.sample_surface(trimesh.load(args.captures / obj / "gt_mesh.ply"), 4000, seed=0)[0]
-    video_frames = json.loads((args.results / obj / "frames" / "frames.json").read_text())["source_indices"]
-    slip = capture["object_to_hand"][video_frames] @ np.linalg.inv(capture["grasp_object_to_hand"])  # (N, 4, 4)
+    slip = capture_slip(args.captures / obj, args.results / obj / "frames")  # (N, 4, 4)
     moved = np.einsum("nij,pj->npi", slip[:, :3, :3], x) + slip[:, None, :3, 3]  # (N, P, 3)
     true = 1000 * np.median(np.linalg.norm(moved - moved.mean(0), axis=2), axis=1)  # (N,)
     for variant in args.variants:
@@ -60,8 +57,8 @@ for obj in args.objects:
         with torch.no_grad():
             mean_warp = renderer.warp(xn, None)
             learned = np.array([1000 * scale * (renderer.warp(xn, frame(t)) - mean_warp).norm(dim=1).median().item()
-                                for t in range(len(video_frames))])
-            canonical = torch.stack([renderer.warp(seen[t], frame(t)) for t in range(len(video_frames))])
+                                for t in range(len(slip))])
+            canonical = torch.stack([renderer.warp(seen[t], frame(t)) for t in range(len(slip))])
         left = 1000 * scale * (canonical - canonical.mean(0)).norm(dim=2).median(1).values.numpy()
         corr = np.corrcoef(learned, true)[0, 1]
         print(f"{obj:12s} {variant:12s} {np.median(learned):10.2f} {learned.min():5.2f}-{learned.max():6.2f} "

@@ -99,14 +99,18 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     return np.concatenate([w, np.linalg.solve(V, T[:, :3, 3:])[..., 0]], 1)
 
 
-def true_slip_twists(capture: Path, frames: Path, scale_mat: np.ndarray) -> np.ndarray:
-    """(N, 6) twists of :class:`hhor.neus.deformation.ObjectMotion` that undo a synthetic capture's slip at the
-    extracted frames: the object at frame t sits at ``S_t = object_to_hand_t · grasp⁻¹`` times its grasp pose (where
-    ``gt_mesh.ply`` is), so ``exp(ξ_t) = N⁻¹ S_t⁻¹ N`` in the sphere-normalised frame (``N = scale_mat``)."""
+def capture_slip(capture: Path, frames: Path) -> np.ndarray:
+    """A synthetic capture's slip at the extracted frames ``frames``: (N, 4, 4) ``S_t = object_to_hand_t · grasp⁻¹``,
+    hand frame, metres; the object at frame t sits at ``S_t`` times its grasp pose (where ``gt_mesh.ply`` is)."""
     gt = np.load(capture / "gt" / "capture.npz")
     video_frames = json.loads((frames / "frames.json").read_text())["source_indices"]
-    slip = gt["object_to_hand"][video_frames] @ np.linalg.inv(gt["grasp_object_to_hand"])
-    M = np.linalg.inv(scale_mat) @ np.linalg.inv(slip) @ scale_mat
+    return gt["object_to_hand"][video_frames] @ np.linalg.inv(gt["grasp_object_to_hand"])
+
+
+def true_slip_twists(capture: Path, frames: Path, scale_mat: np.ndarray) -> np.ndarray:
+    """(N, 6) twists of :class:`hhor.neus.deformation.ObjectMotion` that undo the capture's slip
+    (:func:`capture_slip`): ``exp(ξ_t) = N⁻¹ S_t⁻¹ N`` in the sphere-normalised frame (``N = scale_mat``)."""
+    M = np.linalg.inv(scale_mat) @ np.linalg.inv(capture_slip(capture, frames)) @ scale_mat
     xi = se3_log(M)
     error = np.abs(se3_exp(torch.from_numpy(xi)).numpy() - M).max()
     if error > 1e-6:
