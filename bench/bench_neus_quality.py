@@ -44,7 +44,7 @@ from hhor.frames import extract_frames
 from hhor.neus.data import write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.deformation import ObjectMotion
-from hhor.neus.poses import se3_exp
+from hhor.neus.poses import se3_exp, skew
 from hhor.neus.trainer import Trainer, scene_trainer
 from hhor.post.fill import fill_holes
 from hhor.post.split import OBJECT, split_object, submesh
@@ -90,8 +90,7 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     v = V(ω)⁻¹ t with V = I + b[ω]× + c[ω]×², the factors of :func:`hhor.neus.poses.se3_exp`)."""
     w = Rotation.from_matrix(T[:, :3, :3]).as_rotvec()
     theta = np.linalg.norm(w, axis=1)[:, None, None]
-    zero = np.zeros(len(w))
-    W = np.stack([zero, -w[:, 2], w[:, 1], w[:, 2], zero, -w[:, 0], -w[:, 1], w[:, 0], zero], 1).reshape(-1, 3, 3)  # [ω]×
+    W = skew(torch.from_numpy(w)).numpy()  # [ω]×
     small = theta < 1e-4
     b = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(theta)) / np.where(small, 1.0, theta**2))
     c = np.where(small, 1.0 / 6 - theta**2 / 120, (theta - np.sin(theta)) / np.where(small, 1.0, theta**3))
