@@ -92,6 +92,7 @@ neus:
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
   iterations: 2000      # default profile: ours trains in 8-10 min with one thread beside another training on this 2-core
                         # CPU (grid backend); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
+                        # config/profiles/long.yaml: 4000, a lower Chamfer again in twice the time ("the long profile")
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)
   n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
