@@ -2,7 +2,7 @@
 
     python bench/bench_neus_quality.py [--objects orange bottle] [--variants ours] [--profile default]
         [--root data/realism/own] [--work results/bench_neus_quality] [--set key=value ...]
-        [--tracked results/bench_hand/own] [--true-slip]
+        [--tracked results/bench_hand/own] [--true-slip] [--seeds 0 1 2]
 
 For each object of ``--root`` (a synthetic capture with ``gt/`` and ``gt_mesh.ply``): extract frames, write the
 GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/config.yaml + the profile, then
@@ -24,11 +24,16 @@ there and the cameras stay the GT ones: what a perfect slip model would gain, ag
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
+``--seeds`` trains every object and variant once per ``neus.seed`` (network init, ray draws; seed s > 0 in
+``<variant>_seed<s>``) and then prints, per variant, the mean over the objects for each seed and their mean and
+standard deviation over the seeds: one training's result differs from another seed's by about as much as many of
+the changes measured in bench/RESULTS.md.
 """
 
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +134,9 @@ def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
 
 
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None,
-        masks: Path | None = None, true_slip: bool = False) -> dict:
+        masks: Path | None = None, true_slip: bool = False, seed_dir: bool = False) -> dict:
+    """Train, mesh and score one variant on one capture (module doc); ``seed_dir``: the work directory of a seed
+    other than 0 is ``<variant>_seed<cfg.seed>``. Returns the row that ``quality.json`` holds."""
     if tracked is None:
         frames, cameras = work / "frames", work / "cameras_gt"
         if not (frames / "frames.json").is_file():
@@ -145,7 +152,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
         work = work.with_name(f"{work.name}_masks")
     if true_slip:
         work = work.with_name(f"{work.name}_true_slip")
-    out = work / variant
+    out = work / (f"{variant}_seed{cfg.seed}" if seed_dir and cfg.seed != 0 else variant)
     w0, c0 = time.perf_counter(), time.process_time()
     trainer = scene_trainer(frames, cameras, semantics, out, variant, cfg, threads)
     if true_slip:
@@ -163,7 +170,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
         filled = fill_holes(split_object(mesh, post), post)
         filled.export(out / "object_filled.ply")
         scores = score_meshes(filled, gt, EvalConfig(), canonical=True)[0]
-    row = {"object": capture.name, "variant": variant, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
+    row = {"object": capture.name, "variant": variant, "seed": cfg.seed, "minutes": wall / 60, "cpu_minutes": cpu / 60, "chamfer_mm": cd * 1e3,
            "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct,
            "filled_pct_diag": scores["cd_canonical_pct"], "filled_icp_pct_diag": scores["cd_pct"], "train_frames": metrics["train_frames"],
            "holdout_psnr": metrics["holdout_psnr_fg"],
@@ -177,13 +184,17 @@ def main() -> None:
     parser.add_argument("--tracked", type=Path, default=None, help="bench_hand_fit work dir whose tracked cameras to train on")
     parser.add_argument("--masks", type=Path, default=None, help="make_masks outputs <DIR>/<obj>/labels to train on instead of the GT maps")
     parser.add_argument("--true-slip", action="store_true", help="start the object twists (object_rigid) at the capture's true slip")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="train each object and variant once per neus.seed")
     args = parser.parse_args()
     if args.true_slip and args.tracked is not None:
         parser.error("--true-slip needs the GT cameras: the capture's slip is given in the GT hand frame, not the tracked one")
+    if args.seeds is not None and any(kv.split("=", 1)[0] == "seed" for kv in args.set):
+        parser.error("--seeds and --set seed=... both set neus.seed: give one of them")
     cfg = neus_config(args.profile, args.set)
-    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, cfg, args.threads, args.tracked, args.masks,
-                args.true_slip)
-            for obj in args.objects for variant in args.variants]
+    seeds = [cfg.seed] if args.seeds is None else args.seeds
+    rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, replace(cfg, seed=seed), args.threads,
+                args.tracked, args.masks, args.true_slip, seed_dir=args.seeds is not None)
+            for seed in seeds for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}"
           + ("  object twists from the true slip" if args.true_slip else ""))
     print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s}")
@@ -191,7 +202,29 @@ def main() -> None:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
         psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
-              f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {r['filled_pct_diag']:7.2f} {r['filled_icp_pct_diag']:8.2f} {psnr:6.2f} {psnr_obj:7.2f}")
+              f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {r['filled_pct_diag']:7.2f} {r['filled_icp_pct_diag']:8.2f} {psnr:6.2f} {psnr_obj:7.2f}"
+              + (f"  seed {r['seed']}" if args.seeds is not None else ""))
+    if args.seeds is not None:
+        print_seed_spread(rows, args.variants, seeds)
+
+
+def seed_spread(rows: list[dict], key: str) -> tuple[np.ndarray, float, float]:
+    """Means over the objects of ``row[key]`` per seed (S,) (rows in seed order, the same objects for each seed),
+    their mean and their sample standard deviation over the seeds (NaN for one seed)."""
+    by_seed: dict[int, list[float]] = {}
+    for r in rows:
+        by_seed.setdefault(r["seed"], []).append(r[key])
+    means = np.array([np.mean(v) for v in by_seed.values()])
+    return means, float(means.mean()), float(means.std(ddof=1)) if len(means) > 1 else float("nan")
+
+
+def print_seed_spread(rows: list[dict], variants: list[str], seeds: list[int]) -> None:
+    print(f"mean over the objects per seed ({' '.join(map(str, seeds))}); mean and standard deviation over the seeds")
+    for variant in variants:
+        mine = [r for r in rows if r["variant"] == variant]
+        for key, name in (("pct_diag", "% diag"), ("filled_pct_diag", "fill %")):
+            means, mean, sd = seed_spread(mine, key)
+            print(f"{variant:12s} {name:7s} {' '.join(f'{m:6.3f}' for m in means)}   mean {mean:6.3f}  sd {sd:6.3f}")
 
 
 if __name__ == "__main__":
