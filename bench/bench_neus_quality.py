@@ -24,10 +24,10 @@ there and the cameras stay the GT ones: what a perfect slip model would gain, ag
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
-``--seeds`` trains every object and variant once per ``neus.seed`` (network init, ray draws; seed s > 0 in
-``<variant>_seed<s>``) and then prints, per variant, the mean over the objects for each seed and their mean and
-standard deviation over the seeds: one training's result differs from another seed's by about as much as many of
-the changes measured in bench/RESULTS.md.
+A run with ``neus.seed`` s > 0 (``--set seed=s`` or ``--seeds``) works in ``<variant>_seed<s>``.
+``--seeds`` trains every object and variant once per ``neus.seed`` (network init, ray draws) and then prints, per
+variant, the mean over the objects for each seed and their mean and standard deviation over the seeds: one
+training's result differs from another seed's by about as much as many of the changes measured in bench/RESULTS.md.
 """
 
 import argparse
@@ -134,9 +134,9 @@ def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
 
 
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None,
-        masks: Path | None = None, true_slip: bool = False, seed_dir: bool = False) -> dict:
-    """Train, mesh and score one variant on one capture (module doc); ``seed_dir``: the work directory of a seed
-    other than 0 is ``<variant>_seed<cfg.seed>``. Returns the row that ``quality.json`` holds."""
+        masks: Path | None = None, true_slip: bool = False) -> dict:
+    """Train, mesh and score one variant on one capture (module doc) in ``<variant>`` (seed 0) or
+    ``<variant>_seed<s>``, so that no seed resumes another's checkpoint. Returns the row that ``quality.json`` holds."""
     if tracked is None:
         frames, cameras = work / "frames", work / "cameras_gt"
         if not (frames / "frames.json").is_file():
@@ -152,7 +152,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
         work = work.with_name(f"{work.name}_masks")
     if true_slip:
         work = work.with_name(f"{work.name}_true_slip")
-    out = work / (f"{variant}_seed{cfg.seed}" if seed_dir and cfg.seed != 0 else variant)
+    out = work / (variant if cfg.seed == 0 else f"{variant}_seed{cfg.seed}")
     w0, c0 = time.perf_counter(), time.process_time()
     trainer = scene_trainer(frames, cameras, semantics, out, variant, cfg, threads)
     if true_slip:
@@ -190,10 +190,12 @@ def main() -> None:
         parser.error("--true-slip needs the GT cameras: the capture's slip is given in the GT hand frame, not the tracked one")
     if args.seeds is not None and any(kv.split("=", 1)[0] == "seed" for kv in args.set):
         parser.error("--seeds and --set seed=... both set neus.seed: give one of them")
+    if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
+        parser.error(f"--seeds lists a seed twice: {' '.join(map(str, args.seeds))}")
     cfg = neus_config(args.profile, args.set)
     seeds = [cfg.seed] if args.seeds is None else args.seeds
     rows = [run(Path(args.root) / obj, Path(args.work) / args.profile / obj, variant, replace(cfg, seed=seed), args.threads,
-                args.tracked, args.masks, args.true_slip, seed_dir=args.seeds is not None)
+                args.tracked, args.masks, args.true_slip)
             for seed in seeds for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}"
           + ("  object twists from the true slip" if args.true_slip else ""))
