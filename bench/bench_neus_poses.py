@@ -36,7 +36,7 @@ from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
 from hhor.neus.data import holdout_mask, write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
-from hhor.neus.trainer import scene_trainer
+from hhor.neus.trainer import RESUME_FILE, scene_trainer
 
 
 def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0, centre: np.ndarray | None = None) -> np.ndarray:
@@ -96,8 +96,9 @@ def train_traced(frames: Path, cams: Path, semantics: Path, out: Path, variant: 
     """Train ``variant`` like the ``train_neus`` rule (resuming; outputs written) and, with ``every`` > 0, record the
     trained frames' median rotation error, roll and pan/tilt (°) against ``gt_w2c`` (N, 4, 4) every ``every``
     iterations. Returns the training metrics and the trace rows."""
-    if every and (out / "checkpoint.pt").is_file():
-        raise SystemExit(f"--trace needs a fresh training: {out / 'checkpoint.pt'} exists (delete {out} to trace)")
+    saved = [out / name for name in ("checkpoint.pt", RESUME_FILE) if (out / name).is_file()]
+    if every and saved:
+        raise SystemExit(f"--trace needs a fresh training: {saved[0]} exists (delete {out} to trace)")
     trainer = scene_trainer(frames, cams, semantics, out, variant, cfg, threads)
     ids, trace = trainer.scene.train_ids, []
     total = trainer.total_iterations  # the pose polish's included

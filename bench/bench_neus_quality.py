@@ -23,7 +23,8 @@ there and the cameras stay the GT ones: what a perfect slip model would gain, ag
 (twists frozen at zero). Its work directories end in ``_true_slip``.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
-with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused (training resumes from its checkpoint).
+with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused: a training goes on from its ``resume.pt`` or
+``checkpoint.pt``, and a finished one of other ``--set`` settings stops with an error (use another ``--work``).
 A run with ``neus.seed`` s > 0 (``--set seed=s`` or ``--seeds``) works in ``<variant>_seed<s>``.
 ``--seeds`` trains every object and variant once per ``neus.seed`` (network init, ray draws) and then prints, per
 variant, the mean over the objects for each seed and their mean and standard deviation over the seeds: one

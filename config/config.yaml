@@ -133,7 +133,7 @@ neus:
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)
-  checkpoint_every: 500
+  checkpoint_every: 500  # iterations between saves of resume.pt, from which a stopped training goes on
   render_scale: 0.125   # held-out render resolution (fraction of the frame size)
   mesh_resolution: 192
   mesh_labels: views    # vertex labels: majority of the training semantic maps that see the vertex (head: the semantic head)

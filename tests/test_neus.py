@@ -365,7 +365,7 @@ def test_progress_into_a_log_file_is_not_redrawn_every_iteration(tmp_path, capsy
 def test_a_trainer_called_again_goes_on_without_reloading_its_save(tmp_path):
     trainer = _tiny_trainer(tmp_path, "camera", iterations=6)
     trainer.train(iterations=3, progress_bar=False)
-    assert (tmp_path / "checkpoint.pt").is_file()
+    assert (tmp_path / "resume.pt").is_file()
 
     def no_reload(path):
         raise AssertionError(f"reloaded {path}")
@@ -384,12 +384,12 @@ def test_the_pose_polish_refines_the_corrections_alone_against_the_frozen_scene(
     assert trainer.total_iterations == 32
     trainer.train(iterations=31, progress_bar=False)
     assert trainer.polishing() and trainer.progress() == 1.0
-    saved = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    saved = torch.load(tmp_path / "resume.pt", weights_only=False)
     assert saved["iteration"] == 31 and saved["pose_polish"]["lambda"].shape == (len(trainer.scene.train_ids),)
     scene = {k: v.clone() for k, v in trainer.model.state_dict().items()}
     poses = trainer.poses.xi.detach().clone()
     resumed = _tiny_trainer(tmp_path, "camera", iterations=30, pose_polish=2, pose_polish_rays=256, pose_lr=1e-2)
-    resumed.load(tmp_path / "checkpoint.pt")
+    resumed.load(tmp_path / "resume.pt")
     assert np.array_equal(resumed.pose_polish.lam, trainer.pose_polish.lam)
     stats = resumed.train(progress_bar=False)
     assert stats["iterations"] == 32 and 0.0 <= stats["polish_kept"] <= 1.0 and stats["polish_cost"] > 0
@@ -397,7 +397,7 @@ def test_the_pose_polish_refines_the_corrections_alone_against_the_frozen_scene(
     assert all(p.requires_grad for p in resumed.model.parameters())  # unfrozen again for whatever comes next
     assert not torch.equal(resumed.poses.xi.detach(), poses)
     assert torch.equal(resumed.poses.xi.detach()[resumed.scene.holdout_ids], poses[resumed.scene.holdout_ids])  # trained frames only
-    restored = build_trainer(tmp_path / "checkpoint.pt", replace(TINY, iterations=30, pose_polish=2))  # as the mesh rule does
+    restored = build_trainer(tmp_path / "resume.pt", replace(TINY, iterations=30, pose_polish=2))  # as the mesh rule does
     assert torch.equal(restored.poses.xi.detach(), resumed.poses.xi.detach())
     assert _tiny_trainer(tmp_path / "v", "vanilla", iterations=10, pose_polish=2).total_iterations == 10
     with pytest.raises(ValueError, match=r"neus.pose_polish must be >= 0 \(rounds\) and neus.pose_polish_rays >= 1, got -1 and 512"):
@@ -430,17 +430,51 @@ def test_ours_trains_on_the_device_and_its_checkpoint_meshes_on_cpu(tmp_path, de
     assert torch.equal(restored.poses.xi.detach(), trainer.poses.xi.detach().cpu())
 
 
-def test_resume_continues_iteration_count(tmp_path):
-    trainer = _tiny_trainer(tmp_path, "camera", iterations=10)
+def test_a_killed_training_resumes_from_a_file_that_is_not_a_rule_output(tmp_path):
+    """Stopped after 5 of 10 iterations, a training has saved only ``resume.pt``: none of the ``train_neus``
+    outputs, which Snakemake deletes before it reruns a job. A new trainer (another process: other global RNG state)
+    goes on from it and ends bit for bit where an uninterrupted training does; ``write_outputs`` writes
+    ``checkpoint.pt`` last and removes ``resume.pt``."""
+    straight = _tiny_trainer(tmp_path / "straight", "ours", iterations=10)
+    straight.train(progress_bar=False)
+    trainer = _tiny_trainer(tmp_path, "ours", iterations=10)
     trainer.train(iterations=5, progress_bar=False)
-    assert (tmp_path / "checkpoint.pt").is_file()
-    resumed = _tiny_trainer(tmp_path, "camera", iterations=10)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["resume.pt", "straight"]
+    torch.manual_seed(123)
+    resumed = _tiny_trainer(tmp_path, "ours", iterations=10)
     stats = resumed.train(progress_bar=False)
     assert resumed.iteration == 10 and stats["iterations"] == 10
     assert resumed.sampler.step == 10
+    assert all(torch.equal(v, resumed.model.state_dict()[k]) for k, v in straight.model.state_dict().items())
+    assert torch.equal(resumed.poses.xi, straight.poses.xi)
     metrics = resumed.write_outputs(stats)
     assert (tmp_path / "holdout.jpg").is_file() and metrics["holdout_ids"] == [3]
     assert np.load(tmp_path / "cameras.npz")["w2c"].shape == (6, 4, 4)
+    assert (tmp_path / "checkpoint.pt").is_file() and not (tmp_path / "resume.pt").exists()
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["iteration"] == 10
+
+
+def test_a_saved_training_of_other_settings_or_another_scene_is_not_resumed(tmp_path, capsys):
+    """An unfinished ``resume.pt`` of another learning rate, or of another scene (a label changed), is stale: it is
+    deleted with a note naming the difference, and the training starts afresh. A finished ``checkpoint.pt`` of
+    other settings is an error naming them. Settings that do not shape the training (the mesh's resolution, the
+    pose polish that runs after it) do not count."""
+    _tiny_trainer(tmp_path, "camera", iterations=10).train(iterations=4, progress_bar=False)
+    fresh = _tiny_trainer(tmp_path, "camera", iterations=10, lr=2e-3)
+    fresh.train(iterations=2, progress_bar=False)
+    assert "neus.lr 0.001 -> 0.002" in capsys.readouterr().err
+    assert torch.load(tmp_path / "resume.pt", weights_only=False)["iteration"] == 2  # trained from 0, not from 4
+    scene = toy_scene()
+    scene.labels[0, 0, 0] = 2 - scene.labels[0, 0, 0]
+    other = Trainer(scene, replace(TINY, iterations=10, lr=2e-3), "camera", tmp_path)
+    other.train(iterations=1, progress_bar=False)
+    assert "the scene (frames, cameras or semantic maps)" in capsys.readouterr().err and other.iteration == 1
+    finished = _tiny_trainer(tmp_path / "done", "camera", iterations=3)
+    finished.write_outputs(finished.train(progress_bar=False))
+    with pytest.raises(ValueError, match=r"checkpoint .*done/checkpoint.pt was trained with other settings \(neus.iterations 3 -> 4\): delete"):
+        _tiny_trainer(tmp_path / "done", "camera", iterations=3 + 1).train(progress_bar=False)
+    polished = _tiny_trainer(tmp_path / "done", "camera", iterations=3, mesh_resolution=32, pose_polish=1, pose_polish_rays=64)
+    assert polished.train(progress_bar=False)["iterations"] == 4 and polished.polishing()  # went on from 3 into the polish
 
 
 def test_mesh_of_analytic_sphere_has_right_radius():

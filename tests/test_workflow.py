@@ -2,13 +2,17 @@
 to ``results/table1.csv`` with the quick budget (GT cameras and masks, the default), and the HTML report."""
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 import yaml
 
@@ -29,11 +33,14 @@ def workdir(tmp_path_factory):
     return work
 
 
-def _snakemake(work, *targets, configs=()):
+def _command(*targets, configs=()):
     # targets first: --configfile takes several values (later files override earlier ones)
-    cmd = [str(SNAKEMAKE), *targets, "-s", str(ROOT / "Snakefile"), "--cores", "2",
-           "--configfile", str(ROOT / "config/profiles/quick.yaml"), "tiny.yaml", *configs]
-    return subprocess.run(cmd, cwd=work, capture_output=True, text=True, check=False)
+    return [str(SNAKEMAKE), *targets, "-s", str(ROOT / "Snakefile"), "--cores", "2",
+            "--configfile", str(ROOT / "config/profiles/quick.yaml"), "tiny.yaml", *configs]
+
+
+def _snakemake(work, *targets, configs=()):
+    return subprocess.run(_command(*targets, configs=configs), cwd=work, capture_output=True, text=True, check=False)
 
 
 def test_render_and_extract_two_objects(workdir):
@@ -92,6 +99,36 @@ def test_table1_on_two_objects_then_rerun_one(workdir):
     report = _snakemake(workdir, "results/table1.csv", "--report", "report.html")
     assert report.returncode == 0, report.stderr[-3000:]
     assert (workdir / "report.html").stat().st_size > 10_000
+
+
+def _interruptible_session():
+    """In the child before exec: a process group of its own that Ctrl-C (SIGINT) reaches as at a terminal, also
+    when the tests run in the background, where the shell has SIGINT ignored and children inherit that."""
+    os.setsid()
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_a_stopped_training_goes_on_where_it_was(workdir):
+    """Ctrl-C during a NeuS training, then the same command: Snakemake deletes a job's outputs before it runs the
+    job again, and the training goes on from its ``resume.pt`` (not an output) instead of from iteration 0."""
+    (workdir / "resume.yaml").write_text(yaml.safe_dump({"neus": {"iterations": 600, "checkpoint_every": 20}}))
+    target, out = "results/bottle/neus/camera/checkpoint.pt", workdir / "results/bottle/neus/camera"
+    run = subprocess.Popen(_command(target, configs=("resume.yaml",)), cwd=workdir, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, preexec_fn=_interruptible_session)
+    deadline = time.monotonic() + 600
+    while not (out / "resume.pt").is_file():
+        assert run.poll() is None and time.monotonic() < deadline, "the training ended or never saved"
+        time.sleep(0.2)
+    os.killpg(run.pid, signal.SIGINT)
+    run.wait(timeout=120)
+    assert not (out / "checkpoint.pt").exists()
+    stopped = torch.load(out / "resume.pt", weights_only=False)["iteration"]
+    assert 0 < stopped < 600
+    again = _snakemake(workdir, target, configs=("resume.yaml",))
+    assert again.returncode == 0, again.stderr[-3000:]
+    log = (workdir / "logs" / "train_neus" / "bottle_camera.log").read_text()
+    assert f"| {stopped}/600 [" in log and "| 0/600 [" not in log, log[-2000:]
+    assert torch.load(out / "checkpoint.pt", weights_only=False)["iteration"] == 600 and not (out / "resume.pt").exists()
 
 
 def test_real_capture_with_groundtruth_cameras_is_refused(workdir, tmp_path):

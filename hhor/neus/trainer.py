@@ -19,18 +19,24 @@ over it.
 With pose refinement, ``neus.pose_polish`` adds rounds after the joint iterations that refine the pose corrections
 alone against the frozen scene, by Levenberg–Marquardt (:mod:`hhor.neus.pose_polish`, :meth:`Trainer.polish_step`).
 
-Outputs in ``out_dir``: ``checkpoint.pt`` (model, optimiser, sampler state, iteration; written every
-``checkpoint_every`` iterations and at the end, so a killed run resumes where it stopped), ``cameras.npz``
-(refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the input), ``metrics.json``.
+Outputs in ``out_dir``: ``cameras.npz`` (refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the
+input), ``metrics.json``, and last ``checkpoint.pt`` (model, optimiser, sampler state, iteration). While training, the
+state goes every ``checkpoint_every`` iterations and at the end into ``resume.pt`` instead, which is not a rule
+output: Snakemake deletes a job's outputs before it runs the job again, so a killed ``train_neus`` job resumes
+where it stopped only from a file it does not know of. ``write_outputs`` turns it into ``checkpoint.pt``.
+Both record the settings that shape the training and a digest of the scene (:func:`training_fingerprint`). A
+``resume.pt`` of other settings or another scene is stale (the job reruns because they changed) and is dropped,
+so the training starts afresh; a finished ``checkpoint.pt`` of other settings is an error, not a result to reuse.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -65,6 +71,35 @@ VARIANTS = {
     "deformation": Variant(True, True, False),
     "ours": Variant(True, True, True),
 }
+
+
+RESUME_FILE = "resume.pt"  # the state of an unfinished training, beside the outputs (module doc)
+
+# settings that do not change what the training computes: how often it is saved, how it is rendered, meshed and
+# run, and the pose polish, which runs after the joint iterations (a finished training may go on into it)
+NOT_TRAINING = frozenset({"checkpoint_every", "render_scale", "mesh_resolution", "mesh_labels", "device", "pose_polish",
+                          "pose_polish_rays"})
+
+
+def training_fingerprint(cfg: NeusConfig, scene: Scene) -> dict:
+    """What a saved training was trained with: ``settings`` (the ``neus`` config without :data:`NOT_TRAINING`) and
+    ``scene``, a BLAKE2 digest of the scene's images, labels, cameras, normalisation and frame split."""
+    digest = hashlib.blake2b(digest_size=16)
+    for array in (scene.images, scene.labels, scene.K, scene.c2w, scene.scale_mat, scene.train_ids, scene.holdout_ids):
+        array = array.numpy() if isinstance(array, torch.Tensor) else np.asarray(array)
+        digest.update(str((array.dtype, array.shape)).encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return {"settings": {k: v for k, v in asdict(cfg).items() if k not in NOT_TRAINING}, "scene": digest.hexdigest()}
+
+
+def fingerprint_differences(saved: dict, current: dict) -> list[str]:
+    """What differs between two :func:`training_fingerprint` s, one phrase each (``neus.lr 0.001 -> 0.002``)."""
+    keys = sorted(set(saved["settings"]) | set(current["settings"]))
+    out = [f"neus.{k} {saved['settings'].get(k, '(unset)')} -> {current['settings'].get(k, '(unset)')}" for k in keys
+           if saved["settings"].get(k) != current["settings"].get(k)]
+    if saved["scene"] != current["scene"]:
+        out.append("the scene (frames, cameras or semantic maps)")
+    return out
 
 
 def pick_device(name: str) -> torch.device:
@@ -153,6 +188,7 @@ class Trainer:
             self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
+        self.fingerprint = training_fingerprint(cfg, scene)
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)
         self._train_ids = torch.from_numpy(scene.train_ids).to(self.device)
@@ -276,12 +312,13 @@ class Trainer:
             self.model.deformation.remove_mean_motion(ids)
 
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
-        """Train up to ``iterations`` (default: all, the pose polish's included), resuming from ``out_dir/checkpoint.pt`` when this
-        trainer has not trained yet (a trainer called again goes on from its own state, not a reload of its save)."""
+        """Train up to ``iterations`` (default: all, the pose polish's included), saving into ``out_dir/resume.pt``, and
+        resuming (:meth:`_resume`) when this trainer has not trained yet (a trainer called again goes on from its own
+        state, not a reload of its save)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        ckpt = self.out_dir / "checkpoint.pt"
-        if self.iteration == 0 and ckpt.is_file():
-            self.load(ckpt)
+        if self.iteration == 0:
+            self._resume()
+        ckpt = self.out_dir / RESUME_FILE
         target = self.total_iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}
         # into a log file (not a terminal) a line every 30 s instead of a redraw per iteration
@@ -302,13 +339,38 @@ class Trainer:
         elapsed = time.perf_counter() - t0
         return {"iterations": self.iteration, "seconds": elapsed, "it_per_s": (self.iteration - start) / max(elapsed, 1e-9), **stats}
 
+    def _resume(self) -> None:
+        """Load the newest saved state of this training: ``resume.pt`` (unfinished) if it matches this trainer's
+        :func:`training_fingerprint` (else it is stale: deleted, with a note on stderr), then ``checkpoint.pt``
+        (finished; a mismatch raises). Checkpoints from before the fingerprint load unchecked."""
+        current = self.fingerprint
+        partial, final = self.out_dir / RESUME_FILE, self.out_dir / "checkpoint.pt"
+        if partial.is_file():
+            state = torch.load(partial, map_location=self.device, weights_only=False)
+            differences = fingerprint_differences(state["fingerprint"], current)
+            if not differences:
+                self.load_state(state, partial)
+                return
+            print(f"NeuS {self.variant_name}: {partial} was trained with other settings ({'; '.join(differences)}): "
+                  f"deleted, training afresh", file=sys.stderr)
+            partial.unlink()
+        if final.is_file():
+            state = torch.load(final, map_location=self.device, weights_only=False)
+            differences = fingerprint_differences(state["fingerprint"], current) if "fingerprint" in state else []
+            if differences:
+                raise ValueError(f"checkpoint {final} was trained with other settings ({'; '.join(differences)}): delete it "
+                                 f"to train afresh, or set them back")
+            self.load_state(state, final)
+
     # ----------------------------------------------------------------- state
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
                 "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
                 "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model,
-                "pose_polish": None if self.pose_polish is None else self.pose_polish.state_dict()}
+                "pose_polish": None if self.pose_polish is None else self.pose_polish.state_dict(),
+                "fingerprint": self.fingerprint, "torch_rng": torch.get_rng_state(),
+                "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None}
 
     def save(self, path: str | Path) -> None:
         """Atomic checkpoint write (temporary file, then rename)."""
@@ -318,7 +380,10 @@ class Trainer:
         tmp.replace(path)
 
     def load(self, path: str | Path) -> None:
-        state = torch.load(path, map_location=self.device, weights_only=False)
+        self.load_state(torch.load(path, map_location=self.device, weights_only=False), path)
+
+    def load_state(self, state: dict, path: str | Path) -> None:
+        """Restore a :meth:`state_dict` read from ``path`` (named in the errors)."""
         if state["variant"] != self.variant_name or state["backend"] != self.cfg.backend:
             raise ValueError(f"checkpoint {path} is of variant {state['variant']}/{state['backend']}, not {self.variant_name}/{self.cfg.backend}")
         resolution = state.get("grid_resolution", 128)  # checkpoints from before the setting: the fixed 128
@@ -337,6 +402,10 @@ class Trainer:
         if self.pose_polish is not None and state.get("pose_polish") is not None:
             self.pose_polish.load_state_dict(state["pose_polish"])
         self.iteration = int(state["iteration"])
+        if "torch_rng" in state:  # the sample jitter and the eikonal and divergence subsets draw on it: a resumed run
+            torch.set_rng_state(state["torch_rng"].cpu())  # goes on with the draws of an uninterrupted one
+        if state.get("cuda_rng") is not None and self.device.type == "cuda":
+            torch.cuda.set_rng_state(state["cuda_rng"].cpu(), self.device)
         self._set_s_floor()
 
     # ----------------------------------------------------------------- outputs
@@ -388,7 +457,8 @@ class Trainer:
         """``cameras.npz``, ``holdout.jpg`` and ``metrics.json``: held-out PSNR over the object+hand pixels
         (``holdout_psnr_fg``, labels > 0) and over the object pixels (``holdout_psnr_object``, label 2), each the
         mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none).
-        Held-out frames are rendered, and their cameras written, with :meth:`fill_untrained_frames`."""
+        Held-out frames are rendered, and their cameras written, with :meth:`fill_untrained_frames`. Then, last,
+        ``checkpoint.pt`` with the state these came from, and ``resume.pt`` goes."""
         self.fill_untrained_frames()
         np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c(),
                  observed=self.scene.observed)
@@ -413,6 +483,8 @@ class Trainer:
                    "holdout_psnr_object": float(np.mean(psnrs_obj)) if psnrs_obj else None,
                    "holdout_ids": self.scene.holdout_ids.tolist(), "train_frames": len(self.scene.train_ids), **train_stats}
         (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        self.save(self.out_dir / "checkpoint.pt")
+        (self.out_dir / RESUME_FILE).unlink(missing_ok=True)
         return metrics
 
 
@@ -437,6 +509,7 @@ def scene_trainer(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg
 
 
 def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg: NeusConfig, threads: int = 2) -> dict:
-    """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``; returns metrics."""
+    """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``, ``checkpoint.pt``;
+    returns metrics."""
     trainer = scene_trainer(frames_dir, cameras_dir, semantics, out_dir, variant, cfg, threads)
     return trainer.write_outputs(trainer.train())

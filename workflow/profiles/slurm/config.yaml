@@ -5,6 +5,9 @@ jobs: 50
 latency-wait: 60
 rerun-incomplete: true
 show-failed-logs: true
+# A job that fails (one that SLURM stopped at its runtime included) is submitted again, up to 3 times; a NeuS
+# training then goes on from its resume.pt, saved every neus.checkpoint_every iterations.
+retries: 3
 default-resources:
   slurm_partition: "cpu"
   runtime: 120
