@@ -118,7 +118,8 @@ neus:
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
-  s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned)
+  s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned; 300 about
+                        # level, 1500 worse: bench/RESULTS.md, the sharpness floor)
   s_until: 0.5          # fraction of iterations at which the floor reaches s_end
   guided_weighting: silhouette  # guided sampling: weight rays by uniform/guided class share in the mask+semantic losses (none: plain means, all: colour too)
   background_band: 0.04  # guided sampling draws background rays within this fraction of min(H, W) of the hand+object silhouette

@@ -62,7 +62,9 @@ class NeuSRenderer(nn.Module):
         self.s_floor = 0.0  # scheduled lower bound of s (set by the trainer; 0: s is purely learned)
 
     def inv_s(self) -> torch.Tensor:
-        """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor."""
+        """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor. At the default
+        schedule the floor stays above ``exp(10·v)``, so ``v`` gets no gradient and ``s`` is the schedule
+        (bench/RESULTS.md, the sharpness floor)."""
         return torch.exp(self.variance * 10.0).clamp(min=max(1e-6, float(self.s_floor)), max=1e6)
 
     @torch.no_grad()
