@@ -63,8 +63,8 @@ class NeuSRenderer(nn.Module):
 
     def inv_s(self) -> torch.Tensor:
         """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor. At the default
-        schedule the floor stays above ``exp(10·v)``, so ``v`` gets no gradient and ``s`` is the schedule
-        (bench/RESULTS.md, the sharpness floor)."""
+        schedule the floor stays above ``exp(10·v)``, so ``v`` gets no gradient after the first step and ``s`` is
+        the schedule (bench/RESULTS.md, the sharpness floor)."""
         return torch.exp(self.variance * 10.0).clamp(min=max(1e-6, float(self.s_floor)), max=1e6)
 
     @torch.no_grad()
