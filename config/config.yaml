@@ -112,6 +112,11 @@ neus:
                         # 3° bench from 1.12–1.27° to 0.84–0.97° on its 4 objects in about 4 min more, not the mesh (bench/RESULTS.md)
   pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
                          # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
+  coarse_to_fine: features  # with pose corrections, what the BARF weights act on: features (the field's finer levels
+                        # come on over the first half) or gradient (the field whole from the start; only the gradient
+                        # reaching the cameras and the object's motion is coarse-to-fine; hhor.neus.encodings).
+                        # gradient: ours' object part level (-0.027, SE 0.027, 3 seeds) and a fifth slower; the 3° bench
+                        # 1.14° against 1.19° (bench/RESULTS.md, coarse-to-fine on the pose gradient only)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
                         # hand-canonical frame (bench/RESULTS.md, "The gauge of the per-frame parameters")

@@ -12,7 +12,7 @@ import trimesh
 from hhor.config import NeusConfig
 from hhor.eval.geometry import chamfer_distance
 from hhor.neus.data import load_scene, load_training_views, pixel_rays, sphere_footprint, toy_scene, write_cameras
-from hhor.neus.encodings import MultiResGrid, barf_weights
+from hhor.neus.encodings import FrequencyEncoding, MultiResGrid, barf_weights
 from hhor.neus.fields import MLPField, make_field, sdf_with_gradient
 from hhor.neus.mesh import marching_cubes_sdf, sdf_volume
 from hhor.neus.renderer import neus_alpha, volume_weights
@@ -128,6 +128,57 @@ def test_fused_cpu_grid_matches_torch_formulation(dtype):
             assert torch.allclose(a, b, rtol=tol, atol=tol * float(b.detach().abs().max()))
         if progress is not None:
             assert torch.all(out[True][0][:, 6:] == 0)  # level 3 is off: zero features
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_gradient_anneal_weights_only_the_points_gradient(fused):
+    """``anneal = "gradient"``: features, Jacobian and the table's gradient are the unannealed grid's; the points'
+    gradient is Σ_l w_l · (level l's own gradient), w the BARF weights (level 0 always 1)."""
+    torch.manual_seed(0)
+    grid = MultiResGrid(n_levels=4, features=2, base_resolution=4, finest_resolution=12).double()
+    grid.table.data.normal_()
+    grid.fused_cpu = fused
+    x0 = torch.rand(300, 3, dtype=torch.float64) * 2.4 - 1.2
+    g_feat, g_jac = torch.randn(300, 8, dtype=torch.float64), torch.randn(300, 8, 3, dtype=torch.float64)
+
+    def run(progress, anneal, level=None):
+        grid.progress, grid.anneal = progress, anneal
+        keep = torch.ones(8, dtype=torch.float64) if level is None else (torch.arange(8) // 2 == level).double()
+        x = x0.clone().requires_grad_(True)
+        feat, jac = grid(x, jacobian=True)
+        gt, gx = torch.autograd.grad((feat * g_feat * keep).sum() + (jac * g_jac * keep[:, None]).sum(), [grid.table, x])
+        return feat, jac, gt.to_dense(), gx
+
+    feat, jac, gt, gx = run(0.2, "gradient")
+    feat_ref, jac_ref, gt_ref, _ = run(None, "features")
+    assert torch.allclose(feat, feat_ref) and torch.allclose(jac, jac_ref) and torch.allclose(gt, gt_ref)
+    w = barf_weights(0.2, 4).double()
+    w[0] = 1.0
+    gx_ref = sum(w[l] * run(None, "features", level=l)[3] for l in range(4))
+    assert torch.allclose(gx, gx_ref, atol=1e-10)
+    assert not torch.allclose(gx, run(None, "features")[3])  # level 3 (w 0) and level 2 (w 0.35) do reach x whole there
+
+
+def test_gradient_anneal_of_the_frequency_encoding():
+    torch.manual_seed(0)
+    enc = FrequencyEncoding(3, 4)
+    x0, g = torch.rand(50, 3) - 0.5, torch.randn(50, 27)
+
+    def run(progress, anneal, band=None):
+        enc.progress, enc.anneal = progress, anneal
+        keep = torch.ones(27)
+        if band is not None:  # the band's sin and cos columns only (identity part: band None)
+            keep = torch.zeros(27)
+            keep[3 + 6 * band:9 + 6 * band] = 1.0
+        x = x0.clone().requires_grad_(True)
+        out = enc(x)
+        return out, torch.autograd.grad((out * g * keep).sum(), x)[0]
+
+    out, gx = run(0.25, "gradient")
+    assert torch.allclose(out, run(None, "features")[0])
+    w = barf_weights(0.25, 4)
+    identity = run(None, "features")[1] - sum(run(None, "features", band=k)[1] for k in range(4))
+    assert torch.allclose(gx, identity + sum(w[k] * run(None, "features", band=k)[1] for k in range(4)), atol=1e-5)
 
 
 def test_fused_cpu_grid_reads_nan_points_as_nan_inside_the_table():
@@ -754,6 +805,21 @@ def test_pose_corrections_stay_zero_until_pose_start(tmp_path):
     assert torch.count_nonzero(trainer.poses.xi) == 0
     trainer.step()  # progress 0.5: the corrections start
     assert torch.count_nonzero(trainer.poses.xi) > 0
+
+
+@pytest.mark.parametrize("anneal", ["features", "gradient"])
+def test_coarse_to_fine_setting_decides_whether_fine_levels_train_early(tmp_path, anneal):
+    """``neus.coarse_to_fine``: with ``features`` the finest level is off at the start of a camera training (its
+    rows do not move), with ``gradient`` it trains from the first step."""
+    trainer = Trainer(toy_scene(), replace(TINY, iterations=100, coarse_to_fine=anneal), "camera", tmp_path)
+    grid = trainer.model.field.grid
+    finest = slice(grid.offsets[-2], grid.offsets[-1])
+    before = grid.table[finest].detach().clone()
+    for _ in range(3):  # the warm-up's first step has learning rate 0; progress stays under 0.05
+        trainer.step()
+    assert grid.anneal == anneal
+    moved = bool((grid.table[finest].detach() != before).any())
+    assert moved == (anneal == "gradient")
 
 
 def _world_twists(c2w: torch.Tensor, xi: torch.Tensor) -> np.ndarray:

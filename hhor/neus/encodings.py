@@ -1,7 +1,11 @@
 """Input encodings with coarse-to-fine annealing: frequency (positional) encoding and a multi-resolution grid.
 
 Both take a ``progress`` in [0, 1] (fraction of the annealing schedule done) and weight their bands / levels with
-BARF's schedule, so the same pose-refinement annealing applies to either field backend.
+BARF's schedule, so the same pose-refinement annealing applies to either field backend. ``anneal`` says what the
+weights act on: ``"features"`` (BARF) weights the encoding's values, so finer bands / levels are off early for
+the field too; ``"gradient"`` leaves the values whole and weights only the gradient that reaches the input points
+(and through them the cameras and the object's motion): the scene is fitted at full detail from the start while
+the pose gradient is BARF's low-passed one.
 """
 
 from __future__ import annotations
@@ -29,10 +33,18 @@ def barf_weights(progress: float, n_bands: int) -> torch.Tensor:
     return (1.0 - torch.cos(torch.clamp(alpha - k, 0.0, 1.0) * math.pi)) / 2.0
 
 
+def band_inputs(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``x`` (..., D) repeated per band (..., L, D): the same values, whose gradient from band ``k`` reaches ``x``
+    scaled by ``weights[k]`` (L,)."""
+    x0 = x.detach()[..., None, :]
+    return x0 + weights[:, None] * (x - x.detach())[..., None, :]
+
+
 class FrequencyEncoding(nn.Module):
     """NeRF positional encoding ``[x, sin(2^k π x)·w_k, cos(2^k π x)·w_k]_{k<L}``; (..., D) -> (..., D(1 + 2L)).
 
-    ``progress`` None switches annealing off (all ``w_k = 1``).
+    ``progress`` None switches annealing off (all ``w_k = 1``). With ``anneal = "gradient"`` the bands are whole
+    (``w_k`` 1 in the values) and ``w_k`` scales only the gradient of band ``k`` with respect to ``x``.
     """
 
     def __init__(self, in_dim: int, n_frequencies: int):
@@ -40,6 +52,7 @@ class FrequencyEncoding(nn.Module):
         self.in_dim, self.n_frequencies = in_dim, n_frequencies
         self.register_buffer("freqs", (2.0 ** torch.arange(n_frequencies)) * math.pi, persistent=False)
         self.progress: float | None = None
+        self.anneal = "features"
 
     @property
     def out_dim(self) -> int:
@@ -48,8 +61,12 @@ class FrequencyEncoding(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.n_frequencies == 0:
             return x
-        xf = x[..., None, :] * self.freqs[:, None]  # (..., L, D)
         w = torch.ones(self.n_frequencies, device=x.device) if self.progress is None else barf_weights(self.progress, self.n_frequencies).to(x.device)
+        if self.anneal == "gradient":
+            xf = band_inputs(x, w.to(x.dtype)) * self.freqs[:, None]  # (..., L, D)
+            w = torch.ones_like(w)
+        else:
+            xf = x[..., None, :] * self.freqs[:, None]
         enc = torch.cat([torch.sin(xf), torch.cos(xf)], dim=-1) * w[:, None]  # (..., L, 2D)
         return torch.cat([x, enc.flatten(-2)], dim=-1)
 
@@ -67,7 +84,8 @@ class MultiResGrid(nn.Module):
     align_corners=True)`` — in one gather for all levels, whose gradient is sparse (see :mod:`hhor.neus.optim`). :meth:`forward` can also return the exact spatial
     Jacobian of the features (∂ of the trilinear weights), which gives the SDF gradient analytically.
     With ``progress`` set, level ``l`` is weighted by :func:`barf_weights` (progressive activation of finer levels);
-    levels with weight 0 are not read.
+    levels with weight 0 are not read. With ``anneal = "gradient"`` every level is read whole and the weight scales
+    only level ``l``'s gradient with respect to ``x`` (through the features and their Jacobian).
 
     Shapes: x (P, 3) in [-1, 1] -> (P, n_levels · F) [and Jacobian (P, n_levels · F, 3)].
     """
@@ -85,6 +103,7 @@ class MultiResGrid(nn.Module):
         self.features = features
         self.n_levels = n_levels
         self.progress: float | None = None
+        self.anneal = "features"
         self._scratch: tuple[np.ndarray, np.ndarray] | None = None  # the fused kernels' gradient accumulator
 
     fused_cpu = True  # on CPU, the numba kernels of :mod:`hhor.neus.trilinear` (False: the PyTorch formulation)
@@ -98,10 +117,18 @@ class MultiResGrid(nn.Module):
         r = self.resolutions[level]
         return self.table[self.offsets[level]:self.offsets[level + 1]].T.reshape(1, self.features, r, r, r)
 
-    def level_weights(self) -> list[float]:
+    def _barf_weights(self) -> list[float]:
         w = [1.0] * self.n_levels if self.progress is None else [max(v, 0.0) for v in barf_weights(self.progress, self.n_levels).tolist()]
         w[0] = 1.0  # the coarsest level is always on
         return w
+
+    def level_weights(self) -> list[float]:
+        """Weights (n_levels,) of the levels' values."""
+        return [1.0] * self.n_levels if self.anneal == "gradient" else self._barf_weights()
+
+    def input_gradient_weights(self) -> list[float]:
+        """Weights (n_levels,) of the levels' gradient with respect to the points, on top of :meth:`level_weights`."""
+        return self._barf_weights() if self.anneal == "gradient" else [1.0] * self.n_levels
 
     def finest_active_resolution(self) -> int:
         """Resolution of the finest level with a non-zero weight."""
@@ -109,14 +136,15 @@ class MultiResGrid(nn.Module):
         return self.resolutions[max(i for i, v in enumerate(w) if v > 0)]
 
     def forward(self, x: torch.Tensor, jacobian: bool = False):
-        w = self.level_weights()
+        w, gw = self.level_weights(), self.input_gradient_weights()
         L = max(i for i, v in enumerate(w) if v > 0) + 1  # BARF weights rise coarse to fine: active levels are a prefix
         if self.fused_cpu and x.device.type == "cpu":
-            return self._forward_cpu(x, w[:L], jacobian)
+            return self._forward_cpu(x, w[:L], gw[:L], jacobian)
         P, Fd = x.shape[0], self.features
         res = self._res[:L]
         scale = (res - 1).to(x.dtype) * 0.5  # d(vertex units)/dx
-        pos = (x[:, None, :] + 1.0) * scale[:, None]  # (P, L, 3)
+        xl = x[:, None, :] if self.anneal != "gradient" else band_inputs(x, torch.tensor(gw[:L], dtype=x.dtype, device=x.device))
+        pos = (xl + 1.0) * scale[:, None]  # (P, L, 3)
         i0 = torch.minimum(pos.detach().floor().clamp_(min=0), (res - 2).to(x.dtype)[:, None])
         t = (pos - i0).clamp(0.0, 1.0)  # border padding: clamped coordinates (zero slope outside)
         i0 = i0.long()
@@ -149,10 +177,11 @@ class MultiResGrid(nn.Module):
             jac = torch.cat([jac, x.new_zeros(P, (self.n_levels - L) * Fd, 3)], 1)
         return feat, jac
 
-    def _forward_cpu(self, x: torch.Tensor, weights: list[float], jacobian: bool):
+    def _forward_cpu(self, x: torch.Tensor, weights: list[float], x_weights: list[float], jacobian: bool):
         """:meth:`forward` by the fused CPU kernels (same values; the table's gradient comes coalesced)."""
         L, table = len(weights), self.table.detach().numpy()
         if self._scratch is None or self._scratch[0].shape != table.shape or self._scratch[0].dtype != table.dtype:
             self._scratch = (np.zeros_like(table), np.zeros(table.shape[0], np.bool_))
         res, off = np.array(self.resolutions[:L], np.int64), np.array(self.offsets[:L], np.int64)
-        return TrilinearCPU.apply(x, self.table, res, off, np.array(weights, np.float64), self.n_levels, jacobian, self._scratch)
+        return TrilinearCPU.apply(x, self.table, res, off, np.array(weights, np.float64), np.array(x_weights, np.float64),
+                                  self.n_levels, jacobian, self._scratch)

@@ -41,7 +41,7 @@ class Field(nn.Module):
     """Interface of a field backend.
 
     ``geometry(x)`` -> sdf (P, 1), feature (P, feature_dim); ``color(x, normal, view_dir, feature, appearance)``
-    -> rgb (P, 3) in [0, 1]; ``semantic(feature)`` -> logits (P, 3); ``set_progress(p)`` anneals encodings;
+    -> rgb (P, 3) in [0, 1]; ``semantic(feature)`` -> logits (P, 3); ``set_progress(p, anneal)`` anneals encodings;
     ``gradient_mode`` is ``"autograd"``, ``"finite"`` or ``"analytic"`` (the backend's own
     :meth:`geometry_with_gradient`).
     """
@@ -63,8 +63,9 @@ class Field(nn.Module):
     def semantic(self, feature: torch.Tensor) -> torch.Tensor:
         return self.semantic_head(feature)
 
-    def set_progress(self, progress: float | None) -> None:
-        """Coarse-to-fine annealing of the position encoding; None = fully on."""
+    def set_progress(self, progress: float | None, anneal: str = "features") -> None:
+        """Coarse-to-fine annealing of the position encoding; None = fully on; ``anneal``: what the weights act on
+        (``"features"`` or ``"gradient"``, :mod:`hhor.neus.encodings`)."""
 
     def fd_step(self) -> float:
         """Finite-difference step (normalised units) for ``gradient_mode == "finite"``."""
@@ -141,8 +142,8 @@ class MLPField(Field):
         elif layer == self.skip:
             nn.init.constant_(lin.weight[:, -(d_in - 3):], 0.0)
 
-    def set_progress(self, progress):
-        self.encoding.progress = progress
+    def set_progress(self, progress, anneal="features"):
+        self.encoding.progress, self.encoding.anneal = progress, anneal
 
     def geometry(self, x):
         inputs = self.encoding(x)
@@ -183,8 +184,8 @@ class GridField(Field):
         color_in = 3 + self.view_encoding.out_dim + 3 + feature_dim + appearance_dim
         self.color_net = _mlp([color_in, color_hidden, color_hidden, 3], nn.Sigmoid())
 
-    def set_progress(self, progress):
-        self.grid.progress = progress
+    def set_progress(self, progress, anneal="features"):
+        self.grid.progress, self.grid.anneal = progress, anneal
 
     def fd_step(self):
         return 1.0 / (self.grid.finest_active_resolution() - 1)  # half a cell of the finest active level

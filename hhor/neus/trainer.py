@@ -214,7 +214,7 @@ class Trainer:
             group["lr"] = 0.0 if group["name"] == "pose" and p < self.cfg.pose_start else lr * factor
             group["decay"] = self.cfg.pose_decay if group["name"] in ("pose", "motion") else 0.0  # the config's, not a checkpoint's
         # BARF: with pose refinement, encodings go coarse-to-fine (all bands/levels on at half of training)
-        self.model.field.set_progress(p if self.poses is not None else None)
+        self.model.field.set_progress(p if self.poses is not None else None, self.cfg.coarse_to_fine)
         if self.model.deformation is not None and self.cfg.deformation_anneal:
             self.model.deformation.set_progress(p)
         self._set_s_floor()

@@ -180,11 +180,12 @@ class TrilinearCPU(torch.autograd.Function):
     are zero. The table's gradient is a coalesced sparse COO tensor (unique sorted rows, (K, F) values).
 
     ``res``, ``off`` (L,) int64 numpy arrays of the active levels (resolution, first row); ``lw`` (L,) float64 level
-    weights; ``scratch`` the (acc (N, F), touched (N,)) numpy pair owned by the grid, zero between calls.
+    weights; ``xw`` (L,) float64 extra weights of each level's gradient with respect to ``x``; ``scratch`` the
+    (acc (N, F), touched (N,)) numpy pair owned by the grid, zero between calls.
     """
 
     @staticmethod
-    def forward(ctx, x, table, res, off, lw, n_levels, jacobian, scratch):
+    def forward(ctx, x, table, res, off, lw, xw, n_levels, jacobian, scratch):
         _set_threads()
         xn, tn = x.detach().contiguous().numpy(), table.detach().numpy()
         G = n_levels * table.shape[1]
@@ -192,7 +193,7 @@ class TrilinearCPU(torch.autograd.Function):
         jac = np.zeros((x.shape[0], G, 3), dtype=tn.dtype) if jacobian else np.zeros((0, 0, 3), dtype=tn.dtype)
         _forward(xn, tn, res, off, lw, jacobian, feat, jac)
         ctx.save_for_backward(x, table)
-        ctx.grid_args, ctx.scratch = (res, off, lw), scratch
+        ctx.grid_args, ctx.scratch = (res, off, lw, xw), scratch
         ctx.set_materialize_grads(False)
         feat = torch.from_numpy(feat)
         return (feat, torch.from_numpy(jac)) if jacobian else feat
@@ -202,7 +203,7 @@ class TrilinearCPU(torch.autograd.Function):
     def backward(ctx, gfeat, gjac=None):
         _set_threads()
         x, table = ctx.saved_tensors
-        res, off, lw = ctx.grid_args
+        res, off, lw, xw = ctx.grid_args
         P, Fd = x.shape[0], table.shape[1]
         xn = x.detach().contiguous().numpy()
         dtype = table.detach().numpy().dtype
@@ -225,6 +226,6 @@ class TrilinearCPU(torch.autograd.Function):
                                                  is_coalesced=True, check_invariants=False)
         if ctx.needs_input_grad[0]:
             gx = np.zeros((P, 3), dtype)
-            _backward_x(xn, table.detach().numpy(), res, off, lw, gf, gj, has_jac, gx)
+            _backward_x(xn, table.detach().numpy(), res, off, lw * xw, gf, gj, has_jac, gx)
             grad_x = torch.from_numpy(gx).to(x.dtype)
-        return grad_x, grad_table, None, None, None, None, None, None
+        return grad_x, grad_table, None, None, None, None, None, None, None

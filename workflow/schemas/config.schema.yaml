@@ -118,6 +118,7 @@ properties:
       pose_start: {type: number, minimum: 0, maximum: 1}
       pose_polish: {type: integer, minimum: 0}
       pose_polish_rays: {type: integer, minimum: 1}
+      coarse_to_fine: {enum: [features, gradient]}
       fix_gauge: {type: boolean}
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
