@@ -156,7 +156,7 @@ def test_gradient_anneal_weights_only_the_points_gradient(fused):
     w[0] = 1.0
     gx_ref = sum(w[l] * run(None, "features", level=l)[3] for l in range(4))
     assert torch.allclose(gx, gx_ref, atol=1e-10)
-    assert not torch.allclose(gx, run(None, "features")[3])  # level 3 (w 0) and level 2 (w 0.35) do reach x whole there
+    assert not torch.allclose(gx, run(None, "features")[3])  # levels 1 (w 0.65), 2, 3 (w 0) count whole
 
 
 def test_gradient_anneal_of_the_frequency_encoding():
