@@ -22,7 +22,9 @@ twists at the capture's true slip (:func:`true_slip_twists`); with ``--set pose_
 there and the cameras stay the GT ones: what a perfect slip model would gain, against the same run without the flag
 (twists frozen at zero). Its work directories end in ``_true_slip``.
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
-the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask. The ``camera`` vs ``deformation`` rows on a capture
+the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask,
+and the median rotation (°) and centre (mm) errors of the input and of the refined cameras over the trained frames
+against the GT cameras, after a similarity alignment (``--tracked``: how far the camera step corrects the tracking). The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused: a training goes on from its ``resume.pt`` or
 ``checkpoint.pt``, and a finished one of other ``--set`` settings stops with an error (use another ``--work``).
 A run with ``neus.seed`` s > 0 (``--set seed=s`` or ``--seeds``) works in ``<variant>_seed<s>``.
@@ -43,11 +45,13 @@ import trimesh
 import yaml
 from scipy.spatial.transform import Rotation
 
+from hhor.capture.groundtruth import at_frames, load_ground_truth
 from hhor.config import EvalConfig, NeusConfig, PostConfig, section
 from hhor.eval.evaluate import score_meshes
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
+from hhor.eval.hand import camera_errors
 from hhor.frames import extract_frames
-from hhor.neus.data import write_groundtruth_cameras
+from hhor.neus.data import load_cameras, write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.deformation import ObjectMotion
 from hhor.neus.poses import se3_exp, skew
@@ -134,6 +138,19 @@ def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
         motion.latents.weight.copy_(torch.from_numpy(xi).to(motion.latents.weight))
 
 
+def camera_error_medians(trainer: Trainer, capture: Path, frames: Path, cameras: Path) -> dict:
+    """Median rotation (°) and centre (mm) errors over the trained frames of the input ``cameras`` and of the trainer's
+    refined ones, each against the capture's GT cameras after the similarity alignment (:func:`camera_errors`)."""
+    idx = json.loads((frames / "frames.json").read_text())["source_indices"]
+    gt = at_frames(load_ground_truth(capture), idx, str(capture))["w2c"]
+    _, w2c_in, _ = load_cameras(cameras / "cameras.npz", len(idx), frames)
+    ids, row = trainer.scene.train_ids, {}
+    for name, w2c in (("input", w2c_in), ("refined", trainer.refined_w2c())):
+        rot, mm, _ = camera_errors(w2c[ids], gt[ids])
+        row[f"{name}_rot_deg"], row[f"{name}_centre_mm"] = float(np.median(rot)), float(np.median(mm))
+    return row
+
+
 def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, tracked: Path | None = None,
         masks: Path | None = None, true_slip: bool = False) -> dict:
     """Train, mesh and score one variant on one capture (module doc) in ``<variant>`` (seed 0) or
@@ -159,6 +176,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     if true_slip:
         set_true_slip(trainer, capture, frames)  # a resumed run then loads its own twists over these
     metrics = trainer.write_outputs(trainer.train())
+    camera_scores = camera_error_medians(trainer, capture, frames, cameras)
     mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, semantics)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
@@ -175,7 +193,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
            "pct_diag": 100 * cd / bbox_diagonal(gt), "icp_pct_diag": icp_pct,
            "filled_pct_diag": scores["cd_canonical_pct"], "filled_icp_pct_diag": scores["cd_pct"], "train_frames": metrics["train_frames"],
            "holdout_psnr": metrics["holdout_psnr_fg"],
-           "holdout_psnr_object": metrics["holdout_psnr_object"], "iterations": metrics["iterations"]}
+           "holdout_psnr_object": metrics["holdout_psnr_object"], "iterations": metrics["iterations"], **camera_scores}
     (out / "quality.json").write_text(json.dumps(row, indent=1))
     return row
 
@@ -200,12 +218,13 @@ def main() -> None:
             for seed in seeds for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}"
           + ("  object twists from the true slip" if args.true_slip else ""))
-    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s} {'cam ° in/out':>13s} {'cam mm in/out':>14s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
         psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
               f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {r['filled_pct_diag']:7.2f} {r['filled_icp_pct_diag']:8.2f} {psnr:6.2f} {psnr_obj:7.2f}"
+              f" {r['input_rot_deg']:6.2f}/{r['refined_rot_deg']:<6.2f} {r['input_centre_mm']:6.1f}/{r['refined_centre_mm']:<7.1f}"
               + (f"  seed {r['seed']}" if args.seeds is not None else ""))
     if args.seeds is not None:
         print_seed_spread(rows, args.variants, seeds)
