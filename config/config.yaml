@@ -116,7 +116,8 @@ neus:
                         # come on over the first half) or gradient (the field whole from the start; only the gradient
                         # reaching the cameras and the object's motion is coarse-to-fine; hhor.neus.encodings).
                         # gradient: ours' object part level (-0.027, SE 0.027, 3 seeds) and a fifth slower; the 3° bench
-                        # 1.14° against 1.19° (bench/RESULTS.md, coarse-to-fine on the pose gradient only)
+                        # 1.14° against 1.19°; on tracked cameras no further than features (bench/RESULTS.md,
+                        # coarse-to-fine on the pose gradient only)
   fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
                         # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
                         # hand-canonical frame (bench/RESULTS.md, "The gauge of the per-frame parameters")
