@@ -4,11 +4,13 @@ import math
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from hhor.neus.data import Scene, look_at_origin, pixel_rays
 from hhor.neus.fields import make_field
-from hhor.neus.pose_polish import GRADIENT_FLOOR, PosePolish, gradient_draw_weights, ray_jacobians
-from hhor.neus.poses import se3_exp
+from hhor.neus import pose_polish
+from hhor.neus.pose_polish import GRADIENT_FLOOR, PosePolish, gradient_draw_weights, orbit_basis, ray_jacobians
+from hhor.neus.poses import se3_apply, se3_exp
 from hhor.neus.renderer import NeuSRenderer
 
 
@@ -31,6 +33,20 @@ def _textured_ball(rays_o: torch.Tensor, rays_d: torch.Tensor) -> torch.Tensor:
     x, y, z = p.unbind(-1)
     rgb = 0.5 + 0.4 * torch.stack([torch.sin(9 * x + 5 * y), torch.sin(8 * y - 6 * z), torch.sin(7 * z + 9 * x)], -1)
     return torch.cat([rgb, opacity], -1)
+
+
+def _ball_scene(truth: torch.Tensor, given: torch.Tensor, K: torch.Tensor, size: int):
+    """The ball's images and labels at the ``truth`` cameras as a Scene with the ``given`` cameras, and the render
+    that :meth:`PosePolish.round` takes (the ball at the given cameras times the twists)."""
+    v, u = torch.meshgrid(torch.arange(size, dtype=torch.float32), torch.arange(size, dtype=torch.float32), indexing="ij")
+    images, labels = [], []
+    for c2w in truth:
+        out = _textured_ball(*pixel_rays(K, c2w.expand(size * size, 4, 4), u.reshape(-1), v.reshape(-1))).reshape(size, size, 4)
+        images.append((out[..., :3].clamp(0, 1) * 255).round().to(torch.uint8))
+        labels.append(torch.where(out[..., 3] > 0.5, 2, 0).to(torch.uint8))
+    n = len(truth)
+    scene = Scene(torch.stack(images), torch.stack(labels), K, given, np.eye(4), np.arange(n), np.arange(0))
+    return scene, lambda frame, u, v, twists: _textured_ball(*pixel_rays(K, given[frame] @ se3_exp(twists), u, v))
 
 
 def test_ray_jacobians_match_finite_differences_of_the_neus_render():
@@ -81,17 +97,7 @@ def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scen
     gen = torch.Generator().manual_seed(1)
     xi_true = torch.cat([torch.randn(n, 3, generator=gen) * math.radians(1.5), torch.randn(n, 3, generator=gen) * 0.015], -1)
     given = truth @ se3_exp(-xi_true)  # given · exp(ξ_true) = truth
-    v, u = torch.meshgrid(torch.arange(size, dtype=torch.float32), torch.arange(size, dtype=torch.float32), indexing="ij")
-    images, labels = [], []
-    for t in range(n):
-        rays_o, rays_d = pixel_rays(K, truth[t].expand(size * size, 4, 4), u.reshape(-1), v.reshape(-1))
-        out = _textured_ball(rays_o, rays_d).reshape(size, size, 4)
-        images.append((out[..., :3].clamp(0, 1) * 255).round().to(torch.uint8))
-        labels.append(torch.where(out[..., 3] > 0.5, 2, 0).to(torch.uint8))
-    scene = Scene(torch.stack(images), torch.stack(labels), K, given, np.eye(4), np.arange(n), np.arange(0))
-
-    def render(frame, u, v, twists):
-        return _textured_ball(*pixel_rays(K, given[frame] @ se3_exp(twists), u, v))
+    scene, render = _ball_scene(truth, given, K, size)
 
     X = torch.randn(300, 3, generator=gen)
     X = 0.5 * X / X.norm(dim=-1, keepdim=True)  # points on the ball
@@ -125,6 +131,50 @@ def test_pose_polish_aligns_turned_cameras_with_the_images_of_a_closed_form_scen
     other.load_state_dict(polish.state_dict())
     assert np.array_equal(same.lam, polish.lam) and np.array_equal(other.lam, polish.lam)
     assert same.count == 8 and torch.equal(same.total, polish.total) and other.count == 0 and not other.total.any()
+
+
+def test_orbit_basis_turns_the_camera_about_the_sphere_centre():
+    """B·(ω, 0) is a turn about the origin: the origin keeps its camera coordinates p; B·(0, v') is the translation v'."""
+    c2w = _ring_cameras(3)[1] @ se3_exp(torch.tensor([0.1, -0.2, 0.05, 0.3, 0.1, -0.2]))
+    B = orbit_basis(c2w)
+    p = -c2w[:3, :3].T.double() @ c2w[:3, 3].double()  # the origin in camera coordinates
+    omega = torch.tensor([0.3, -0.5, 0.2], dtype=torch.float64)
+    orbit = B @ torch.cat([omega, torch.zeros(3, dtype=torch.float64)])
+    assert torch.allclose(se3_apply(orbit[None], p[None])[0], p, atol=1e-9)
+    assert torch.allclose(orbit[:3], omega) and orbit[3:].abs().max() > 0.1  # a turn about the camera needs a translation
+    shift = torch.tensor([0.0, 0, 0, 0.1, -0.2, 0.3], dtype=torch.float64)
+    assert torch.equal(B @ shift, shift)
+
+
+def test_pose_polish_corrects_cameras_orbited_about_the_object(monkeypatch):
+    """Cameras turned by 3° about the ball's centre (what a misfitted hand does: the object stays where it is in
+    the image, only the view of its texture changes). Eight rounds bring the median rotation error under 0.4°;
+    solved in the twist's own basis, where Marquardt's damping smothers the orbit (module doc), the same rounds
+    leave it above 1.2°."""
+    n, size = 4, 48
+    K = torch.tensor([[60.0, 0, size / 2], [0, 60.0, size / 2], [0, 0, 1]])
+    truth = _ring_cameras(n, radius=2.0)
+    axes = np.random.default_rng(1).normal(size=(n, 3))
+    turn = Rotation.from_rotvec(math.radians(3.0) * axes / np.linalg.norm(axes, axis=1, keepdims=True)).as_matrix()
+    G = torch.eye(4).repeat(n, 1, 1)
+    G[:, :3, :3] = torch.tensor(turn, dtype=torch.float32)
+    given = G @ truth
+    scene, render = _ball_scene(truth, given, K, size)
+
+    def median_rotation_error(xi):  # degrees
+        R = (given @ se3_exp(xi))[:, :3, :3].double().numpy()
+        return np.median(np.degrees(Rotation.from_matrix(np.transpose(R, (0, 2, 1)) @ truth[:, :3, :3].double().numpy()).magnitude()))
+
+    def polished() -> float:
+        polish, xi = PosePolish(scene, 600, 8, seed=0), torch.zeros(n, 6)
+        for k in range(8):
+            polish.round(render, xi, k)
+        return median_rotation_error(xi)
+
+    assert abs(median_rotation_error(torch.zeros(n, 6)) - 3.0) < 1e-3
+    assert polished() < 0.4
+    monkeypatch.setattr(pose_polish, "orbit_basis", lambda c2w: torch.eye(6, dtype=torch.float64))
+    assert polished() > 1.2
 
 
 def test_polish_draws_pixels_in_proportion_to_the_image_gradient_plus_a_floor():

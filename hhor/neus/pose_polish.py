@@ -18,7 +18,11 @@ One round (:meth:`PosePolish.round`):
    the training's L1 colour loss) and the opacity residual (against the mask) by ``weight_mask``;
 4. solves ``(H + λ_t·diag H) δ_t = −g_t`` per frame, ``H = Σ JᵀWJ``, ``g = Σ JᵀWe``, and keeps the step if the
    robust cost (``Σ |e_rgb| + weight_mask · Σ e_opacity²``) of the same rays falls, dividing ``λ_t`` by 3, else
-   undoes it and multiplies ``λ_t`` by 4.
+   undoes it and multiplies ``λ_t`` by 4. The system is solved in an orbit basis (:func:`orbit_basis`): a turn
+   of the camera about the bounding sphere's centre and a translation, instead of the twist's turn about the
+   camera centre. The undamped step is the same in either basis, but the damping is not: in the twist's basis an
+   orbit (a turn and the translation that keeps the object in place) is a small difference of two large
+   columns, and ``λ·diag H`` smothers it.
 
 ``λ_t`` never falls below ``lambda_min``: the images barely tell a lateral camera translation from the pan/tilt
 that moves the object alike (only the parallax across the object's depth, under a pixel here), and undamped steps
@@ -38,6 +42,7 @@ import numpy as np
 import torch
 
 from hhor.neus.data import Scene, sphere_footprint
+from hhor.neus.poses import se3_exp, skew
 from hhor.neus.sampler import silhouette_band
 
 BAND = 0.04  # width of the background band around the hand+object silhouette, a fraction of min(H, W)
@@ -59,6 +64,17 @@ def gradient_draw_weights(image: np.ndarray, pool: np.ndarray) -> np.ndarray:
 def robust_cost(e: torch.Tensor, mask: torch.Tensor, weight_mask: float) -> float:
     """``Σ m·|e_rgb| + weight_mask·Σ e_opacity²`` of residuals ``e`` (R, 4) (render − (colour, mask)), masks (R, 1)."""
     return float((mask * e[:, :3].abs()).sum() + weight_mask * (e[:, 3] ** 2).sum())
+
+
+def orbit_basis(c2w: torch.Tensor) -> torch.Tensor:
+    """(6, 6) ``B`` with twist = ``B``·(ω, v'): (ω, v') turns camera ``c2w`` (4, 4, normalised frame) by ω about the
+    sphere centre (the origin) and then moves it by v' (camera axes). A turn ω about the point p (camera
+    coordinates) is the twist ``(ω, p × ω)``."""
+    c2w = c2w.double()
+    p = -c2w[:3, :3].T @ c2w[:3, 3]
+    B = torch.eye(6, dtype=torch.float64)
+    B[3:, :3] = skew(p)
+    return B
 
 
 def ray_jacobians(render: Callable, frame: torch.Tensor, u: torch.Tensor, v: torch.Tensor, twist: torch.Tensor):
@@ -124,11 +140,12 @@ class PosePolish:
             target = torch.cat([rgb, mask], -1)
             e = pred - target
             w = torch.cat([mask.expand(-1, 3) / e[:, :3].abs().clamp(min=COLOUR_FLOOR), torch.full_like(mask, self.weight_mask)], -1)
-            J, e, w = J.double(), e.double(), w.double()
+            B = orbit_basis(self.scene.c2w[int(t)].to(start) @ se3_exp(start)).to(start.device)
+            J, e, w = J.double() @ B, e.double(), w.double()
             H = torch.einsum("rc,rci,rcj->ij", w, J, J)
             g = torch.einsum("rc,rc,rci->i", w, e, J)
             before = robust_cost(e, mask, self.weight_mask)
-            step = -torch.linalg.solve(H + float(self.lam[j]) * torch.diag(torch.diag(H).clamp(min=1e-12)), g)
+            step = -B @ torch.linalg.solve(H + float(self.lam[j]) * torch.diag(torch.diag(H).clamp(min=1e-12)), g)
             with torch.no_grad():
                 candidate = start + step.to(start.dtype)
                 after = robust_cost(render(frame, u, v, candidate.expand(len(frame), 6)) - target, mask, self.weight_mask)
