@@ -109,7 +109,8 @@ neus:
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (bench/RESULTS.md, camera step)
   pose_polish: 0         # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
                         # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish): 12 took the
-                        # 3° bench from 1.12–1.27° to 0.84–0.97° on its 4 objects in about 4 min more, not the mesh (bench/RESULTS.md)
+                        # 3° bench from 1.12–1.27° to 0.80–0.93° on its 4 objects in about 4 min more, and tracked cameras
+                        # 0.7° nearer the GT (orange 7.93°, David 5.66°), not the mesh (bench/RESULTS.md)
   pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
                          # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
   coarse_to_fine: features  # with pose corrections, what the BARF weights act on: features (the field's finer levels
