@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from hhor.camera import default_intrinsics, project
 from hhor.config import FitConfig, KeypointsConfig, MasksConfig, load_config, stage_config
 from hhor.eval.geometry import kabsch_umeyama
-from hhor.eval.hand import camera_errors, hand_metrics
+from hhor.eval.hand import camera_errors, hand_metrics, surface_misfit
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, refine_fit, run_lbfgs
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
@@ -218,6 +218,33 @@ def test_camera_error_after_similarity(truth):
     bent[3, :3, 3] = -bent[3, :3, :3] @ centre
     rot, trans, _ = camera_errors(bent, w2c)
     assert abs(rot[3] - 2.0) < 1e-6 and np.delete(rot, 3).max() < 1e-6 and trans.max() < 1e-6
+
+
+def test_surface_misfit_is_zero_for_a_similarity_and_measures_a_bent_camera(truth):
+    """The true cameras in a world moved by a similarity disagree about no point; one camera turned by 2° about its
+    own centre moves the points in its image by what projecting them directly gives (the other cameras pin the
+    alignment, which the robust loss lets that frame pull by a tenth of a pixel), while an orbit of 2° about the points' centre moves them far less."""
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    s, A, b = 1.7, Rotation.from_rotvec([0.3, -1.0, 0.5]).as_matrix(), np.array([0.1, -0.2, 0.3])
+    moved = w2c.copy()
+    moved[:, :3, :3] = truth["R"] @ A.T
+    moved[:, :3, 3] = s * truth["T"] - np.einsum("nij,j->ni", truth["R"] @ A.T, b)
+    points = truth["x"]
+    assert surface_misfit(moved, w2c, K, points).max() < 1e-6
+    bent = moved.copy()
+    bent[3, :3, :3] = Rotation.from_rotvec([0, np.radians(2.0), 0]).as_matrix() @ moved[3, :3, :3]
+    bent[3, :3, 3] = Rotation.from_rotvec([0, np.radians(2.0), 0]).as_matrix() @ moved[3, :3, 3]  # the turn about the camera centre
+    direct = np.median(np.linalg.norm(project(points @ (bent[3, :3, :3] @ A * s).T + bent[3, :3, :3] @ b + bent[3, :3, 3], K)
+                                      - truth["uv"][3], axis=-1))
+    misfit = surface_misfit(bent, w2c, K, points)
+    assert direct > 15.0 and abs(misfit[3] - direct) < 0.02 * direct and np.delete(misfit, 3).max() < 0.2
+    orbit = w2c.copy()
+    turn = Rotation.from_rotvec([0, np.radians(2.0), 0]).as_matrix()
+    c = points.mean(0)
+    orbit[3, :3, :3] = truth["R"][3] @ turn.T  # the camera turned about c: x_cam = R (turnᵀ (x − c) + c) + T
+    orbit[3, :3, 3] = truth["T"][3] + truth["R"][3] @ (c - turn.T @ c)
+    assert 0.05 < surface_misfit(orbit, w2c, K, points)[3] < 0.2 * direct
 
 
 def test_observed_frame_errors_ignore_interpolated_cameras(truth):

@@ -7,6 +7,10 @@
   centres ``C_t = −R_tᵀ T_t`` are first aligned to the true ones by the least-squares similarity
   ``C_gt ≈ s·A·C + b`` (Umeyama 1991, no reflection). Then rotation error ``∠(R_gt,t ᵀ · R_t Aᵀ)`` (°) and
   translation error ``|C_gt,t − (s·A·C_t + b)|`` (mm).
+- Surface misfit (px, :func:`surface_misfit`): how far the cameras disagree with each other about a rigid object,
+  which is what a reconstruction from them sees and the two errors above do not tell apart from a harmless common
+  motion: points of the true surface, projected by the true cameras and by the fitted ones once those are moved by
+  the similarity that best reconciles the two (0 for any similarity of the true cameras).
 - The camera errors are given twice: over every frame (the cameras the tracking stage writes, interpolated ones
   included) and, with the alignment fitted again, over the observed frames only (``*_observed``: a hand was
   detected and the frame kept; the frames NeuS trains on, see :mod:`hhor.neus.data`).
@@ -15,6 +19,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from hhor.eval.geometry import kabsch_umeyama
@@ -35,6 +40,31 @@ def camera_errors(w2c: np.ndarray, w2c_gt: np.ndarray) -> tuple[np.ndarray, np.n
     rot = Rotation.from_matrix(np.einsum("nji,njk->nik", w2c_gt[:, :3, :3], R_aligned)).magnitude()
     trans = np.linalg.norm(c_gt - (c @ (s * A).T + b), axis=1)
     return np.degrees(rot), 1000.0 * trans, s
+
+
+def _project(w2c: np.ndarray, K: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) cameras, (P, 3) points -> (N, P, 2) pixels (depths clamped at 1e-6: a point behind a camera lands far)."""
+    x = np.einsum("nij,pj->npi", w2c[:, :3, :3], points) + w2c[:, None, :3, 3]
+    x = x / np.maximum(x[..., 2:], 1e-6)
+    return x[..., :2] @ K[:2, :2].T + K[:2, 2]
+
+
+def surface_misfit(w2c: np.ndarray, w2c_gt: np.ndarray, K: np.ndarray, points: np.ndarray, scale_px: float = 5.0) -> np.ndarray:
+    """Per-frame median image distance (N,) px between ``points`` (P, 3; true world frame, e.g. samples of the true
+    surface) projected by the true cameras ``w2c_gt`` and by the cameras ``w2c`` (N, 4, 4) in their own world,
+    after mapping the points into it by the similarity ``x ↦ s·A·x + b`` that minimises the distances (robust least
+    squares, Cauchy loss of scale ``scale_px``, started from the inverse of :func:`camera_errors`' alignment)."""
+    if w2c.shape != w2c_gt.shape or w2c.shape[1:] != (4, 4) or len(w2c) < 3:
+        raise ValueError(f"camera arrays must both be (N ≥ 3, 4, 4), got {w2c.shape} and {w2c_gt.shape}")
+    uv_gt = _project(w2c_gt, K, points)
+    A, b, s = kabsch_umeyama(camera_centres(w2c), camera_centres(w2c_gt), scale=True)  # C_gt ≈ s·A·C + b
+
+    def moved(p):  # the points in w2c's world under the similarity p = (rotation vector, translation, log scale)
+        return np.exp(p[6]) * points @ Rotation.from_rotvec(p[:3]).as_matrix().T + p[3:6]
+
+    start = np.r_[Rotation.from_matrix(A.T).as_rotvec(), -A.T @ b / s, -np.log(s)]
+    fit = least_squares(lambda p: (_project(w2c, K, moved(p)) - uv_gt).ravel(), start, loss="cauchy", f_scale=scale_px)
+    return np.median(np.linalg.norm(_project(w2c, K, moved(fit.x)) - uv_gt, axis=-1), axis=1)
 
 
 def keypoint_errors(uv: np.ndarray, uv_gt: np.ndarray) -> np.ndarray:
