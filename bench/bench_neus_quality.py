@@ -24,7 +24,9 @@ there and the cameras stay the GT ones: what a perfect slip model would gain, ag
 Prints: object, variant, minutes (training + meshing, wall), CPU minutes, Chamfer (mm), % of the GT bbox diagonal,
 the same after ICP, the filled object's % canonical and after ICP, held-out PSNR on the object+hand mask and on the object mask,
 and the median rotation (°) and centre (mm) errors of the input and of the refined cameras over the trained frames
-against the GT cameras, after a similarity alignment (``--tracked``: how far the camera step corrects the tracking). The ``camera`` vs ``deformation`` rows on a capture
+against the GT cameras, after a similarity alignment (``--tracked``: how far the camera step corrects the tracking), and
+their median surface misfit (px, ``cam px in/out``; :func:`hhor.eval.hand.surface_misfit`): how far apart the cameras put the
+GT surface in the images, once the best similarity is taken out. The ``camera`` vs ``deformation`` rows on a capture
 with slip (the default captures have 2 mm / 2°) are the deformation-field experiment. Work directories are reused: a training goes on from its ``resume.pt`` or
 ``checkpoint.pt``, and a finished one of other ``--set`` settings stops with an error (use another ``--work``).
 A run with ``neus.seed`` s > 0 (``--set seed=s`` or ``--seeds``) works in ``<variant>_seed<s>``.
@@ -48,8 +50,8 @@ from scipy.spatial.transform import Rotation
 from hhor.capture.groundtruth import at_frames, load_ground_truth
 from hhor.config import EvalConfig, NeusConfig, PostConfig, section
 from hhor.eval.evaluate import score_meshes
-from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
-from hhor.eval.hand import camera_errors
+from hhor.eval.geometry import bbox_diagonal, mesh_chamfer, sample_points
+from hhor.eval.hand import camera_errors, surface_misfit
 from hhor.frames import extract_frames
 from hhor.neus.data import load_cameras, write_groundtruth_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
@@ -140,14 +142,18 @@ def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
 
 def camera_error_medians(trainer: Trainer, capture: Path, frames: Path, cameras: Path) -> dict:
     """Median rotation (°) and centre (mm) errors over the trained frames of the input ``cameras`` and of the trainer's
-    refined ones, each against the capture's GT cameras after the similarity alignment (:func:`camera_errors`)."""
+    refined ones, each against the capture's GT cameras after the similarity alignment (:func:`camera_errors`), and
+    their median surface misfit (px; :func:`surface_misfit` on 300 samples of ``gt_mesh.ply``): how far the cameras
+    disagree with each other about the object."""
     idx = json.loads((frames / "frames.json").read_text())["source_indices"]
     gt = at_frames(load_ground_truth(capture), idx, str(capture))["w2c"]
-    _, w2c_in, _ = load_cameras(cameras / "cameras.npz", len(idx), frames)
+    K, w2c_in, _ = load_cameras(cameras / "cameras.npz", len(idx), frames)
+    points = sample_points(trimesh.load(capture / "gt_mesh.ply", process=False), 300)
     ids, row = trainer.scene.train_ids, {}
     for name, w2c in (("input", w2c_in), ("refined", trainer.refined_w2c())):
         rot, mm, _ = camera_errors(w2c[ids], gt[ids])
         row[f"{name}_rot_deg"], row[f"{name}_centre_mm"] = float(np.median(rot)), float(np.median(mm))
+        row[f"{name}_misfit_px"] = float(np.median(surface_misfit(w2c[ids], gt[ids], K, points)))
     return row
 
 
@@ -218,13 +224,14 @@ def main() -> None:
             for seed in seeds for obj in args.objects for variant in args.variants]
     print(f"profile {args.profile}  cameras {args.tracked or 'groundtruth'}  maps {args.masks or 'groundtruth'}  overrides {' '.join(args.set) or '-'}"
           + ("  object twists from the true slip" if args.true_slip else ""))
-    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s} {'cam ° in/out':>13s} {'cam mm in/out':>14s}")
+    print(f"{'object':14s} {'variant':12s} {'min':>6s} {'cpu min':>8s} {'CD mm':>7s} {'% diag':>7s} {'ICP %':>7s} {'fill %':>7s} {'fill ICP':>8s} {'PSNR':>6s} {'PSNR ob':>7s} {'cam ° in/out':>13s} {'cam mm in/out':>14s} {'cam px in/out':>13s}")
     for r in rows:
         psnr = float("nan") if r["holdout_psnr"] is None else r["holdout_psnr"]
         psnr_obj = float("nan") if r["holdout_psnr_object"] is None else r["holdout_psnr_object"]
         print(f"{r['object']:14s} {r['variant']:12s} {r['minutes']:6.1f} {r['cpu_minutes']:8.1f} {r['chamfer_mm']:7.2f} "
               f"{r['pct_diag']:7.2f} {r['icp_pct_diag']:7.2f} {r['filled_pct_diag']:7.2f} {r['filled_icp_pct_diag']:8.2f} {psnr:6.2f} {psnr_obj:7.2f}"
               f" {r['input_rot_deg']:6.2f}/{r['refined_rot_deg']:<6.2f} {r['input_centre_mm']:6.1f}/{r['refined_centre_mm']:<7.1f}"
+              f" {r['input_misfit_px']:6.1f}/{r['refined_misfit_px']:<6.1f}"
               + (f"  seed {r['seed']}" if args.seeds is not None else ""))
     if args.seeds is not None:
         print_seed_spread(rows, args.variants, seeds)
