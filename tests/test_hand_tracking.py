@@ -200,14 +200,20 @@ def test_cameras_sphere_is_consistent(model, truth):
         assert np.isclose(np.linalg.norm(surface[:3] - centre), radius)
 
 
-def test_camera_error_after_similarity(truth):
+def _true_and_moved_cameras(truth):
+    """The true cameras (N, 4, 4) and the same cameras in a world moved by the similarity x' = s A x + b
+    (R' = R Aᵀ, T' = s T − R Aᵀ b), with s, A, b."""
     w2c = np.tile(np.eye(4), (N, 1, 1))
     w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
-    # the same cameras in a world moved by a similarity x' = s A x + b: R' = R Aᵀ, T' = s T - R Aᵀ b
     s, A, b = 1.7, Rotation.from_rotvec([0.3, -1.0, 0.5]).as_matrix(), np.array([0.1, -0.2, 0.3])
     moved = w2c.copy()
     moved[:, :3, :3] = truth["R"] @ A.T
     moved[:, :3, 3] = s * truth["T"] - np.einsum("nij,j->ni", truth["R"] @ A.T, b)
+    return w2c, moved, s, A, b
+
+
+def test_camera_error_after_similarity(truth):
+    w2c, moved, s, _, _ = _true_and_moved_cameras(truth)
     rot, trans, scale = camera_errors(moved, w2c)
     assert rot.max() < 1e-6 and trans.max() < 1e-6 and np.isclose(scale, 1 / s)
     # a known perturbation of one camera's rotation about its own centre: 2 degrees, no centre change
@@ -224,12 +230,7 @@ def test_surface_misfit_is_zero_for_a_similarity_and_measures_a_bent_camera(trut
     """The true cameras in a world moved by a similarity disagree about no point; one camera turned by 2° about its
     own centre moves the points in its image by what projecting them directly gives (the other cameras pin the
     alignment, which the robust loss lets that frame pull by a tenth of a pixel), while an orbit of 2° about the points' centre moves them far less."""
-    w2c = np.tile(np.eye(4), (N, 1, 1))
-    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
-    s, A, b = 1.7, Rotation.from_rotvec([0.3, -1.0, 0.5]).as_matrix(), np.array([0.1, -0.2, 0.3])
-    moved = w2c.copy()
-    moved[:, :3, :3] = truth["R"] @ A.T
-    moved[:, :3, 3] = s * truth["T"] - np.einsum("nij,j->ni", truth["R"] @ A.T, b)
+    w2c, moved, s, A, b = _true_and_moved_cameras(truth)
     points = truth["x"]
     assert surface_misfit(moved, w2c, K, points).max() < 1e-6
     bent = moved.copy()

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from hhor.camera import project
 from hhor.eval.geometry import kabsch_umeyama
 
 
@@ -45,8 +46,8 @@ def camera_errors(w2c: np.ndarray, w2c_gt: np.ndarray) -> tuple[np.ndarray, np.n
 def _project(w2c: np.ndarray, K: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(N, 4, 4) cameras, (P, 3) points -> (N, P, 2) pixels (depths clamped at 1e-6: a point behind a camera lands far)."""
     x = np.einsum("nij,pj->npi", w2c[:, :3, :3], points) + w2c[:, None, :3, 3]
-    x = x / np.maximum(x[..., 2:], 1e-6)
-    return x[..., :2] @ K[:2, :2].T + K[:2, 2]
+    x[..., 2] = np.maximum(x[..., 2], 1e-6)
+    return project(x, K)
 
 
 def surface_misfit(w2c: np.ndarray, w2c_gt: np.ndarray, K: np.ndarray, points: np.ndarray, scale_px: float = 5.0) -> np.ndarray:
