@@ -65,6 +65,7 @@ def row(name: str, m: dict) -> str:
     return (
         f"{name:<34}{m['detection_rate']:>7.0%}{m['rotation_error_deg_median']:>9.1f}{m['translation_error_mm_median']:>9.1f}"
         f"{m['observed_fraction']:>7.0%}{m['rotation_error_deg_median_observed']:>9.1f}{m['translation_error_mm_median_observed']:>10.1f}"
+        f"{m.get('surface_misfit_px_median_observed', float('nan')):>9.1f}"
         f"{m['keypoint_error_px_median']:>9.1f}{m['reprojection_error_px_median']:>9.1f}{m['fit_seconds']:>8.1f}"
     )
 
@@ -77,9 +78,10 @@ def main() -> None:
     parser.add_argument("--gt-noise", nargs="*", type=float, default=[0.0, 4.0, 8.0], help="px noise levels of the error-budget fits")
     args = parser.parse_args()
     header = (f"{'capture':<34}{'detect':>7}{'rot °':>9}{'trans mm':>9}{'kept':>7}{'rot obs':>9}{'trans obs':>10}"
-              f"{'kp px':>9}{'reproj':>9}{'fit s':>8}")
+              f"{'misfit':>9}{'kp px':>9}{'reproj':>9}{'fit s':>8}")
     print("rot/trans: median camera error after similarity alignment, over all frames and over the kept (observed) "
-          "frames, the ones NeuS trains on; kp: fit vs GT keypoints; reproj: fit vs detections")
+          "frames, the ones NeuS trains on; misfit: their surface misfit (px, hhor.eval.hand.surface_misfit: how far "
+          "they disagree about the object); kp: fit vs GT keypoints; reproj: fit vs detections")
     print(header)
     results, fit_only = {}, {}
     for hand_set in ("own", "webxr"):

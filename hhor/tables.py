@@ -37,6 +37,7 @@ HAND_METRICS = {
     "observed_fraction": "observed_fraction",  # frames kept by the fit; the next two are over these alone
     "rotation_error_deg_observed": "rotation_error_deg_median_observed",
     "translation_error_mm_observed": "translation_error_mm_median_observed",
+    "surface_misfit_px_observed": "surface_misfit_px_median_observed",  # how far the cameras disagree about the object
     "fit_seconds": "fit_seconds",
 }
 

@@ -255,8 +255,9 @@ def test_observed_frame_errors_ignore_interpolated_cameras(truth):
     observed = np.ones(N, bool)
     observed[[2, 7]] = False
     guessed[~observed, :3, :3] = Rotation.from_rotvec([0.0, 0.5, 0.0]).as_matrix() @ truth["R"][~observed]  # 29° off
-    m = hand_metrics(truth["uv"], guessed, truth["uv"], w2c, np.ones((N, 21), bool), observed)
+    m = hand_metrics(truth["uv"], guessed, truth["uv"], w2c, np.ones((N, 21), bool), observed, K, truth["x"])
     assert m["rotation_error_deg_median_observed"] < 1e-6 and m["translation_error_mm_median_observed"] < 1e-6
+    assert m["surface_misfit_px_median_observed"] < 1e-6
     assert m["rotation_error_deg_mean"] > 4.0 and m["observed_fraction"] == pytest.approx(10 / 12)
     assert hand_metrics(truth["uv"], w2c, truth["uv"], w2c, np.ones((N, 21), bool))["observed_fraction"] == 1.0
 

@@ -76,15 +76,19 @@ def keypoint_errors(uv: np.ndarray, uv_gt: np.ndarray) -> np.ndarray:
 
 
 def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.ndarray, gt_w2c: np.ndarray,
-                 gt_visible: np.ndarray, observed: np.ndarray | None = None) -> dict:
+                 gt_visible: np.ndarray, observed: np.ndarray | None = None, K: np.ndarray | None = None,
+                 surface_points: np.ndarray | None = None) -> dict:
     """Summary of the scores above (medians and means over frames and keypoints), JSON-ready; ``observed`` (N,)
-    bool marks the tracked frames (None: all)."""
+    bool marks the tracked frames (None: all). With the intrinsics ``K`` (3, 3) and ``surface_points`` (P, 3) of
+    the true object, also the median surface misfit over the observed frames (px)."""
     kp = keypoint_errors(keypoints_2d, gt_keypoints_2d)
     rot, trans, scale = camera_errors(w2c, gt_w2c)
     observed = np.ones(len(w2c), bool) if observed is None else np.asarray(observed, bool)
-    rot_obs = trans_obs = np.array([np.nan])  # a similarity alignment needs 3 cameras
+    rot_obs = trans_obs = misfit_obs = np.array([np.nan])  # a similarity alignment needs 3 cameras
     if observed.sum() >= 3:
         rot_obs, trans_obs, _ = camera_errors(w2c[observed], gt_w2c[observed])
+        if K is not None and surface_points is not None:
+            misfit_obs = surface_misfit(w2c[observed], gt_w2c[observed], K, surface_points)
     return {
         "keypoint_error_px_median": float(np.median(kp)),
         "keypoint_error_px_mean": float(kp.mean()),
@@ -97,5 +101,6 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
         "observed_fraction": float(observed.mean()),
         "rotation_error_deg_median_observed": float(np.median(rot_obs)),
         "translation_error_mm_median_observed": float(np.median(trans_obs)),
+        "surface_misfit_px_median_observed": float(np.median(misfit_obs)),
         "keypoint_error_px_median_observed": float(np.median(kp[observed])) if observed.any() else None,
     }

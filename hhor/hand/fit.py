@@ -418,6 +418,9 @@ def fit_hand(
     """
     from hhor.camera import default_intrinsics
     from hhor.capture.groundtruth import at_frames, has_ground_truth, load_ground_truth
+    import trimesh
+
+    from hhor.eval.geometry import sample_points
     from hhor.eval.hand import hand_metrics
     from hhor.frames import load_frames
     from hhor.hand.export import write_fit
@@ -455,6 +458,9 @@ def fit_hand(
     if has_ground_truth(capture_dir):
         gt = at_frames(load_ground_truth(capture_dir), meta["source_indices"], str(capture_dir))
         scale = float(meta.get("scale", 1.0))
-        metrics.update(hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed))
+        mesh = Path(capture_dir) / "gt_mesh.ply"  # the object at its grasp pose, hand frame: the surface misfit's points
+        points = sample_points(trimesh.load(mesh, process=False), 300) if mesh.is_file() else None
+        metrics.update(hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed,
+                                    K, points))
     (Path(out_dir) / "metrics.json").write_text(json.dumps(metrics, indent=1))
     return metrics
