@@ -416,10 +416,10 @@ def fit_hand(
     detections, time); for a synthetic capture (``capture_dir/gt/capture.npz`` exists) also the scores of
     :func:`hhor.eval.hand.hand_metrics`.
     """
-    from hhor.camera import default_intrinsics
-    from hhor.capture.groundtruth import at_frames, has_ground_truth, load_ground_truth
     import trimesh
 
+    from hhor.camera import default_intrinsics
+    from hhor.capture.groundtruth import at_frames, has_ground_truth, load_ground_truth
     from hhor.eval.geometry import sample_points
     from hhor.eval.hand import hand_metrics
     from hhor.frames import load_frames
