@@ -65,7 +65,7 @@ def row(name: str, m: dict) -> str:
     return (
         f"{name:<34}{m['detection_rate']:>7.0%}{m['rotation_error_deg_median']:>9.1f}{m['translation_error_mm_median']:>9.1f}"
         f"{m['observed_fraction']:>7.0%}{m['rotation_error_deg_median_observed']:>9.1f}{m['translation_error_mm_median_observed']:>10.1f}"
-        f"{m.get('surface_misfit_px_median_observed', float('nan')):>9.1f}"
+        f"{m['surface_misfit_px_median_observed']:>9.1f}"
         f"{m['keypoint_error_px_median']:>9.1f}{m['reprojection_error_px_median']:>9.1f}{m['fit_seconds']:>8.1f}"
     )
 

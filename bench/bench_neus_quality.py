@@ -140,15 +140,15 @@ def set_true_slip(trainer: Trainer, capture: Path, frames: Path) -> None:
         motion.latents.weight.copy_(torch.from_numpy(xi).to(motion.latents.weight))
 
 
-def camera_error_medians(trainer: Trainer, capture: Path, frames: Path, cameras: Path) -> dict:
+def camera_error_medians(trainer: Trainer, capture: Path, frames: Path, cameras: Path, gt_mesh: trimesh.Trimesh) -> dict:
     """Median rotation (°) and centre (mm) errors over the trained frames of the input ``cameras`` and of the trainer's
     refined ones, each against the capture's GT cameras after the similarity alignment (:func:`camera_errors`), and
-    their median surface misfit (px; :func:`surface_misfit` on 300 samples of ``gt_mesh.ply``): how far the cameras
+    their median surface misfit (px; :func:`surface_misfit` on 300 samples of ``gt_mesh``): how far the cameras
     disagree with each other about the object."""
     idx = json.loads((frames / "frames.json").read_text())["source_indices"]
     gt = at_frames(load_ground_truth(capture), idx, str(capture))["w2c"]
     K, w2c_in, _ = load_cameras(cameras / "cameras.npz", len(idx), frames)
-    points = sample_points(trimesh.load(capture / "gt_mesh.ply", process=False), 300)
+    points = sample_points(gt_mesh, 300)
     ids, row = trainer.scene.train_ids, {}
     for name, w2c in (("input", w2c_in), ("refined", trainer.refined_w2c())):
         rot, mm, _ = camera_errors(w2c[ids], gt[ids])
@@ -182,10 +182,10 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
     if true_slip:
         set_true_slip(trainer, capture, frames)  # a resumed run then loads its own twists over these
     metrics = trainer.write_outputs(trainer.train())
-    camera_scores = camera_error_medians(trainer, capture, frames, cameras)
     mesh = mesh_from_checkpoint(out / "checkpoint.pt", out / "mesh.ply", cfg, frames, semantics)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     gt = trimesh.load(capture / "gt_mesh.ply", process=False)
+    camera_scores = camera_error_medians(trainer, capture, frames, cameras, gt)
     part = object_part(mesh)
     cd = mesh_chamfer(part, gt, 50_000) if len(part.faces) else float("nan")
     icp_pct = score_meshes(part, gt, EvalConfig(), canonical=False)[0]["cd_pct"] if len(part.faces) else float("nan")

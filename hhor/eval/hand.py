@@ -79,8 +79,10 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
                  gt_visible: np.ndarray, observed: np.ndarray | None = None, K: np.ndarray | None = None,
                  surface_points: np.ndarray | None = None) -> dict:
     """Summary of the scores above (medians and means over frames and keypoints), JSON-ready; ``observed`` (N,)
-    bool marks the tracked frames (None: all). With the intrinsics ``K`` (3, 3) and ``surface_points`` (P, 3) of
-    the true object, also the median surface misfit over the observed frames (px)."""
+    bool marks the tracked frames (None: all). With the fitted cameras' intrinsics ``K`` (3, 3; the true cameras
+    are projected with them too, so a focal guess that differs from the truth counts in the misfit, as it does in
+    a reconstruction) and ``surface_points`` (P, 3) of the true object, also the median surface misfit over the
+    observed frames (px)."""
     kp = keypoint_errors(keypoints_2d, gt_keypoints_2d)
     rot, trans, scale = camera_errors(w2c, gt_w2c)
     observed = np.ones(len(w2c), bool) if observed is None else np.asarray(observed, bool)
