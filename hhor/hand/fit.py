@@ -389,22 +389,54 @@ def canonical(points: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.einsum("nji,nkj->nki", R, points - T[:, None])
 
 
+def with_cameras(fit: HandFit, R: np.ndarray, T: np.ndarray, kp: Keypoints) -> HandFit:
+    """The fit's hand seen by other cameras R (N, 3, 3), T (N, 3): keypoints, joints and errors recomputed."""
+    hand_kp, hand_j = canonical(fit.keypoints, fit.R, fit.T), canonical(fit.joints, fit.R, fit.T)
+    return dataclasses.replace(fit, R=R, T=T, **posed_hand(R, T, fit.K, hand_kp, hand_j, kp, fit.observed))
+
+
 def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, cfg: FitConfig, masks_cfg: MasksConfig) -> tuple[HandFit, dict]:
     """The fit with its observed cameras refined by :func:`hhor.hand.bundle.refine_cameras` (the unobserved ones
     interpolated again, keypoints and errors recomputed) and the refinement's summary."""
     from hhor.hand.bundle import refine_cameras
 
     start = time.perf_counter()
-    hand_kp, hand_j = canonical(fit.keypoints, fit.R, fit.T), canonical(fit.joints, fit.R, fit.T)
+    hand_kp = canonical(fit.keypoints, fit.R, fit.T)
     R, T, info = refine_cameras(frames, bg, fit.K, fit.R, fit.T, fit.observed, hand_kp, kp.keypoints, kp.confidence, cfg, masks_cfg)
     R, T = interpolate_cameras(R, T, fit.observed, cfg.extrapolate_frames)
     seconds = time.perf_counter() - start
-    refined = dataclasses.replace(fit, R=R, T=T, seconds=fit.seconds + seconds,
-                                  **posed_hand(R, T, fit.K, hand_kp, hand_j, kp, fit.observed))  # fmt: skip
+    refined = dataclasses.replace(with_cameras(fit, R, T, kp), seconds=fit.seconds + seconds)
     return refined, {**info, "seconds": seconds}
 
 
+def groundtruth_scores(fit: HandFit, capture_dir: str | Path, source_indices, scale: float = 1.0) -> dict:
+    """:func:`hhor.eval.hand.hand_metrics` of ``fit`` against a synthetic capture's ground truth at the frames
+    ``source_indices`` (video frame numbers) of images resized by ``scale``; the surface misfit over 300 samples
+    of ``capture_dir/gt_mesh.ply`` when it exists (the object at its grasp pose, hand frame)."""
+    import trimesh
+
+    from hhor.capture.groundtruth import at_frames, load_ground_truth
+    from hhor.eval.geometry import sample_points
+    from hhor.eval.hand import hand_metrics
+
+    gt = at_frames(load_ground_truth(capture_dir), source_indices, str(capture_dir))
+    mesh = Path(capture_dir) / "gt_mesh.ply"
+    points = sample_points(trimesh.load(mesh, process=False), 300) if mesh.is_file() else None
+    return hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed,
+                        fit.K, points)
+
+
 # ------------------------------------------------------------------------------------------------------ the stage
+def fit_intrinsics(width: int, height: int, cfg: FitConfig) -> np.ndarray:
+    """K (3, 3) of the fit: f = ``focal_px``, or ``focal_factor`` · min(H, W); principal point at the centre."""
+    from hhor.camera import default_intrinsics
+
+    K = default_intrinsics(width, height, cfg.focal_factor)
+    if cfg.focal_px is not None:
+        K[0, 0] = K[1, 1] = cfg.focal_px
+    return K
+
+
 def fit_hand(
     keypoints_path: str | Path, frames_dir: str | Path, out_dir: str | Path, cfg: FitConfig = FitConfig(),
     hand_cfg: HandConfig = HandConfig(), capture_dir: str | Path | None = None, min_detected_fraction: float = 0.5,
@@ -416,12 +448,7 @@ def fit_hand(
     detections, time); for a synthetic capture (``capture_dir/gt/capture.npz`` exists) also the scores of
     :func:`hhor.eval.hand.hand_metrics`.
     """
-    import trimesh
-
-    from hhor.camera import default_intrinsics
-    from hhor.capture.groundtruth import at_frames, has_ground_truth, load_ground_truth
-    from hhor.eval.geometry import sample_points
-    from hhor.eval.hand import hand_metrics
+    from hhor.capture.groundtruth import has_ground_truth
     from hhor.frames import load_frames
     from hhor.hand.export import write_fit
     from hhor.hand.keypoints import require_hand
@@ -437,9 +464,7 @@ def fit_hand(
     if kp.side != hand_cfg.side:
         raise ValueError(f"{keypoints_path} holds a {kp.side} hand but hand.side is {hand_cfg.side}")
     require_hand(kp.detected, str(frames_dir), min_detected_fraction)
-    K = default_intrinsics(w, h, cfg.focal_factor)
-    if cfg.focal_px is not None:
-        K[0, 0] = K[1, 1] = cfg.focal_px
+    K = fit_intrinsics(w, h, cfg)
     fit = fit_sequence(kp, load_hand_model(hand_cfg.model_path, hand_cfg.side), K, cfg)
     features = None
     if cfg.refine_features:
@@ -456,11 +481,6 @@ def fit_hand(
         "feature_refinement": features,
     }
     if has_ground_truth(capture_dir):
-        gt = at_frames(load_ground_truth(capture_dir), meta["source_indices"], str(capture_dir))
-        scale = float(meta.get("scale", 1.0))
-        mesh = Path(capture_dir) / "gt_mesh.ply"  # the object at its grasp pose, hand frame: the surface misfit's points
-        points = sample_points(trimesh.load(mesh, process=False), 300) if mesh.is_file() else None
-        metrics.update(hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed,
-                                    K, points))
+        metrics.update(groundtruth_scores(fit, capture_dir, meta["source_indices"], float(meta.get("scale", 1.0))))
     (Path(out_dir) / "metrics.json").write_text(json.dumps(metrics, indent=1))
     return metrics
