@@ -34,10 +34,11 @@ HAND_METRICS = {
     "reprojection_error_px": "reprojection_error_px_median",
     "rotation_error_deg": "rotation_error_deg_median",
     "translation_error_mm": "translation_error_mm_median",
-    "observed_fraction": "observed_fraction",  # frames kept by the fit; the next three are over these alone
+    "observed_fraction": "observed_fraction",  # frames kept by the fit; the next four are over these alone
     "rotation_error_deg_observed": "rotation_error_deg_median_observed",
     "translation_error_mm_observed": "translation_error_mm_median_observed",
     "surface_misfit_px_observed": "surface_misfit_px_median_observed",  # how far the cameras disagree about the object
+    "surface_misfit_px_mean_observed": "surface_misfit_px_mean_observed",  # ... and its mean, which shows bad frames
     "fit_seconds": "fit_seconds",
 }
 

@@ -10,7 +10,7 @@ from hhor.config import FitConfig, KeypointsConfig, MasksConfig, load_config, st
 from hhor.eval.geometry import kabsch_umeyama
 from hhor.eval.hand import camera_errors, hand_metrics, surface_misfit
 from hhor.hand.export import bounding_sphere, neus_cameras
-from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, refine_fit, run_lbfgs
+from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, refine_fit, run_lbfgs, with_cameras
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
 from hhor.hand.model import HandLayer, load_hand_model
 
@@ -165,6 +165,23 @@ def test_refinement_without_features_keeps_the_fit(model, truth):
         assert np.allclose(getattr(refined, k), v, atol=1e-9, equal_nan=True), k
 
 
+def test_with_cameras_moves_the_hand_rigidly_and_back(model, truth):
+    """The fitted hand seen by other cameras: its keypoints are the same canonical points in them (distances
+    within the hand kept, projections and errors recomputed), and going back to the fit's cameras restores it."""
+    kp = _keypoints(truth["uv"])
+    fit = fit_sequence(kp, model, K, FitConfig(iterations_all=30))
+    turn = Rotation.from_rotvec([0.0, 0.2, 0.05]).as_matrix()
+    moved = with_cameras(fit, turn @ fit.R, fit.T + [0.01, 0.0, 0.02], kp)
+    pairwise = lambda p: np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)  # noqa: E731
+    assert np.allclose(pairwise(moved.keypoints), pairwise(fit.keypoints), atol=1e-12)
+    assert np.allclose(moved.keypoints_2d, project(moved.keypoints, K))
+    assert np.allclose(moved.reprojection_error, np.linalg.norm(moved.keypoints_2d - truth["uv"], axis=-1).mean(1))
+    assert np.nanmedian(moved.reprojection_error) > 10 * np.nanmedian(fit.reprojection_error)
+    back = with_cameras(moved, fit.R, fit.T, kp)
+    for k in ("keypoints", "joints", "keypoints_2d", "reprojection_error"):
+        assert np.allclose(getattr(back, k), getattr(fit, k), atol=1e-9), k
+
+
 def test_end_frames_extrapolated_at_constant_rate():
     n, rate = 20, np.array([0.02, 0.1, -0.03])  # rad per frame, constant: the extrapolation is exact
     R = np.stack([(Rotation.from_rotvec(rate * t) * Rotation.from_rotvec([0.3, -0.2, 1.0])).as_matrix() for t in range(n)])
@@ -260,6 +277,13 @@ def test_observed_frame_errors_ignore_interpolated_cameras(truth):
     assert m["surface_misfit_px_median_observed"] < 1e-6
     assert m["rotation_error_deg_mean"] > 4.0 and m["observed_fraction"] == pytest.approx(10 / 12)
     assert hand_metrics(truth["uv"], w2c, truth["uv"], w2c, np.ones((N, 21), bool))["observed_fraction"] == 1.0
+    # one observed camera turned by 2° about its centre: the median misfit hardly sees it, the mean takes its share
+    turn = Rotation.from_rotvec([0.0, np.radians(2.0), 0.0]).as_matrix()
+    guessed[4, :3, :3], guessed[4, :3, 3] = turn @ truth["R"][4], turn @ truth["T"][4]
+    m = hand_metrics(truth["uv"], guessed, truth["uv"], w2c, np.ones((N, 21), bool), observed, K, truth["x"])
+    bent = surface_misfit(guessed[observed], w2c[observed], K, truth["x"])
+    assert m["surface_misfit_px_median_observed"] < 1.0 and bent.max() > 15.0
+    assert m["surface_misfit_px_mean_observed"] == pytest.approx(bent.mean()) and bent.mean() > 1.5
 
 
 def test_similarity_fit_against_independent_least_squares():

@@ -81,8 +81,8 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
     """Summary of the scores above (medians and means over frames and keypoints), JSON-ready; ``observed`` (N,)
     bool marks the tracked frames (None: all). With the fitted cameras' intrinsics ``K`` (3, 3; the true cameras
     are projected with them too, so a focal guess that differs from the truth counts in the misfit, as it does in
-    a reconstruction) and ``surface_points`` (P, 3) of the true object, also the median surface misfit over the
-    observed frames (px)."""
+    a reconstruction) and ``surface_points`` (P, 3) of the true object, also the median and the mean surface misfit
+    over the observed frames (px)."""
     kp = keypoint_errors(keypoints_2d, gt_keypoints_2d)
     rot, trans, scale = camera_errors(w2c, gt_w2c)
     observed = np.ones(len(w2c), bool) if observed is None else np.asarray(observed, bool)
@@ -104,5 +104,6 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
         "rotation_error_deg_median_observed": float(np.median(rot_obs)),
         "translation_error_mm_median_observed": float(np.median(trans_obs)),
         "surface_misfit_px_median_observed": float(np.median(misfit_obs)),
+        "surface_misfit_px_mean_observed": float(np.mean(misfit_obs)),  # a few bad frames show here, not in the median
         "keypoint_error_px_median_observed": float(np.median(kp[observed])) if observed.any() else None,
     }
