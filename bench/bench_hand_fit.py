@@ -1,7 +1,7 @@
 """Hand tracking benchmark on rendered synthetic captures: detection rate, camera and keypoint errors, fit time.
 
     python bench/bench_hand_fit.py [--root data/realism] [--work results/bench_hand] [--per-frame cat david]
-        [--gt-noise 0 2 4 8]
+        [--gt-noise 0 2 4 8] [--from-truth]
 
 For every capture ``<root>/<set>/<obj>`` (sets ``own``: the project's hand model, ``webxr``: the shared rigged
 hand) with ``gt/info.json``, frames are extracted (6 fps) and MediaPipe keypoints detected into
@@ -9,7 +9,9 @@ hand) with ``gt/info.json``, frames are extracted (6 fps) and MediaPipe keypoint
 against the ground truth, twice: the keypoint fit alone (``refine_features: false``) and with the feature bundle
 adjustment of :mod:`hhor.hand.bundle` (the default). ``--per-frame`` objects are fitted again with ``share_hand_params: false``. ``--gt-noise`` px levels: the
 error budget of the fit alone — the ``own`` captures fitted again from the true keypoint projections plus that
-much Gaussian noise (the ``groundtruth`` detector), on the frames where MediaPipe found the hand.
+much Gaussian noise (the ``groundtruth`` detector), on the frames where MediaPipe found the hand. ``--from-truth``:
+every capture's feature bundle adjustment run again from the true cameras instead of the keypoint fit's
+(:func:`run_from_truth`): how far from the truth the minimum of its energy lies, whatever the start.
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from hhor.config import FitConfig, KeypointsConfig
-from hhor.frames import extract_frames
 from hhor.capture.groundtruth import at_frames, load_ground_truth
-from hhor.frames import load_frames
-from hhor.hand.fit import fit_hand
+from hhor.config import FitConfig, KeypointsConfig, MasksConfig
+from hhor.eval.geometry import kabsch_umeyama
+from hhor.eval.hand import camera_centres
+from hhor.frames import extract_frames, load_frames
+from hhor.hand.fit import fit_hand, fit_intrinsics, fit_sequence, groundtruth_scores, refine_fit, with_cameras
 from hhor.hand.keypoints import Keypoints, detect_keypoints, groundtruth_keypoints
+from hhor.hand.model import load_hand_model
 
 
 def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
@@ -57,6 +61,25 @@ def run_groundtruth(capture: Path, work: Path, noise_px: float) -> dict:
     return fit_hand(out / "keypoints.npz", work / "frames", out, FitConfig(), capture_dir=capture, min_detected_fraction=0.0)
 
 
+def run_from_truth(capture: Path, work: Path, cfg: FitConfig = FitConfig()) -> dict:
+    """Rule fit_hand's feature bundle adjustment started from the true cameras instead of the keypoint fit's, scored
+    as :func:`run` scores: where the minimum of its energy lies. The true cameras are put into the fitted hand's
+    frame by the similarity that maps the fit's camera centres onto the true ones (observed frames); the keypoint
+    fit (``work``'s frames and keypoints) provides the hand and which frames are observed."""
+    frames, bg, meta = load_frames(work / "frames")
+    kp = Keypoints.load(work / "hand" / "keypoints.npz")
+    fit = fit_sequence(kp, load_hand_model(), fit_intrinsics(frames.shape[2], frames.shape[1], cfg), cfg)
+    w2c_gt = at_frames(load_ground_truth(capture), meta["source_indices"], str(capture))["w2c"]
+    seen = fit.observed
+    A, b, s = kabsch_umeyama(camera_centres(fit.w2c[seen]), camera_centres(w2c_gt[seen]), scale=True)  # C_gt ≈ s·A·C + b
+    R_gt, T_gt = w2c_gt[:, :3, :3], w2c_gt[:, :3, 3]
+    start = with_cameras(fit, R_gt @ A, (np.einsum("nij,j->ni", R_gt, b) + T_gt) / s, kp)
+    refined, info = refine_fit(start, kp, frames, bg, cfg, MasksConfig())
+    scores = groundtruth_scores(refined, capture, meta["source_indices"], float(meta.get("scale", 1.0)))
+    return {**scores, "detection_rate": kp.detection_rate, "reprojection_error_px_median": float(np.nanmedian(refined.reprojection_error)),
+            "fit_seconds": info["seconds"]}
+
+
 def median_row(ms: list[dict]) -> dict:
     return {k: float(np.median([m[k] for m in ms])) for k in ms[0] if isinstance(ms[0][k], float)}
 
@@ -65,7 +88,7 @@ def row(name: str, m: dict) -> str:
     return (
         f"{name:<34}{m['detection_rate']:>7.0%}{m['rotation_error_deg_median']:>9.1f}{m['translation_error_mm_median']:>9.1f}"
         f"{m['observed_fraction']:>7.0%}{m['rotation_error_deg_median_observed']:>9.1f}{m['translation_error_mm_median_observed']:>10.1f}"
-        f"{m['surface_misfit_px_median_observed']:>9.1f}"
+        f"{m['surface_misfit_px_median_observed']:>9.1f}{m['surface_misfit_px_mean_observed']:>7.1f}"
         f"{m['keypoint_error_px_median']:>9.1f}{m['reprojection_error_px_median']:>9.1f}{m['fit_seconds']:>8.1f}"
     )
 
@@ -76,12 +99,13 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("results/bench_hand"))
     parser.add_argument("--per-frame", nargs="*", default=["cat"], help="objects (own set) also fitted per frame")
     parser.add_argument("--gt-noise", nargs="*", type=float, default=[0.0, 4.0, 8.0], help="px noise levels of the error-budget fits")
+    parser.add_argument("--from-truth", action="store_true", help="also run the feature bundle adjustment from the true cameras")
     args = parser.parse_args()
     header = (f"{'capture':<34}{'detect':>7}{'rot °':>9}{'trans mm':>9}{'kept':>7}{'rot obs':>9}{'trans obs':>10}"
-              f"{'misfit':>9}{'kp px':>9}{'reproj':>9}{'fit s':>8}")
+              f"{'misfit':>9}{'mean':>7}{'kp px':>9}{'reproj':>9}{'fit s':>8}")
     print("rot/trans: median camera error after similarity alignment, over all frames and over the kept (observed) "
-          "frames, the ones NeuS trains on; misfit: their surface misfit (px, hhor.eval.hand.surface_misfit: how far "
-          "they disagree about the object); kp: fit vs GT keypoints; reproj: fit vs detections")
+          "frames, the ones NeuS trains on; misfit, mean: their surface misfit (px, hhor.eval.hand.surface_misfit: how far "
+          "they disagree about the object), median and mean over the kept frames; kp: fit vs GT keypoints; reproj: fit vs detections")
     print(header)
     results, fit_only = {}, {}
     for hand_set in ("own", "webxr"):
@@ -106,6 +130,13 @@ def main() -> None:
         m = run(capture, args.work / "own" / obj, FitConfig(share_hand_params=False), tag="hand_per_frame")
         print(row(f"own/{obj} per-frame", m), flush=True)
 
+
+    if args.from_truth:
+        print("\nthe feature bundle adjustment started from the true cameras instead of the keypoint fit (where its energy's minimum lies)")
+        print(header)
+        for hand_set, obj in results:
+            m = run_from_truth(args.root / hand_set / obj, args.work / hand_set / obj)
+            print(row(f"{hand_set}/{obj} from the truth", m), flush=True)
 
     print("\nerror budget: own captures fitted from the true keypoints + Gaussian noise (MediaPipe's detected frames)")
     print(header)
