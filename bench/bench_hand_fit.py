@@ -130,7 +130,6 @@ def main() -> None:
         m = run(capture, args.work / "own" / obj, FitConfig(share_hand_params=False), tag="hand_per_frame")
         print(row(f"own/{obj} per-frame", m), flush=True)
 
-
     if args.from_truth:
         print("\nthe feature bundle adjustment started from the true cameras instead of the keypoint fit (where its energy's minimum lies)")
         print(header)

@@ -48,7 +48,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from hhor.camera import project
+from hhor.camera import default_intrinsics, project
 from hhor.config import FitConfig, HandConfig, MasksConfig
 from hhor.hand.keypoints import Keypoints
 from hhor.hand.model import NUM_BETAS, NUM_POSE, HandLayer, HandModelData, axis_angle_to_matrix
@@ -429,8 +429,6 @@ def groundtruth_scores(fit: HandFit, capture_dir: str | Path, source_indices, sc
 # ------------------------------------------------------------------------------------------------------ the stage
 def fit_intrinsics(width: int, height: int, cfg: FitConfig) -> np.ndarray:
     """K (3, 3) of the fit: f = ``focal_px``, or ``focal_factor`` · min(H, W); principal point at the centre."""
-    from hhor.camera import default_intrinsics
-
     K = default_intrinsics(width, height, cfg.focal_factor)
     if cfg.focal_px is not None:
         K[0, 0] = K[1, 1] = cfg.focal_px
