@@ -74,10 +74,10 @@ def run_from_truth(capture: Path, work: Path, cfg: FitConfig = FitConfig()) -> d
     A, b, s = kabsch_umeyama(camera_centres(fit.w2c[seen]), camera_centres(w2c_gt[seen]), scale=True)  # C_gt ≈ s·A·C + b
     R_gt, T_gt = w2c_gt[:, :3, :3], w2c_gt[:, :3, 3]
     start = with_cameras(fit, R_gt @ A, (np.einsum("nij,j->ni", R_gt, b) + T_gt) / s, kp)
-    refined, info = refine_fit(start, kp, frames, bg, cfg, MasksConfig())
+    refined, _ = refine_fit(start, kp, frames, bg, cfg, MasksConfig())
     scores = groundtruth_scores(refined, capture, meta["source_indices"], float(meta.get("scale", 1.0)))
     return {**scores, "detection_rate": kp.detection_rate, "reprojection_error_px_median": float(np.nanmedian(refined.reprojection_error)),
-            "fit_seconds": info["seconds"]}
+            "fit_seconds": refined.seconds}  # keypoint fit + adjustment, as fit_hand's
 
 
 def median_row(ms: list[dict]) -> dict:
