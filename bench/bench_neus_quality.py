@@ -8,7 +8,8 @@ For each object of ``--root`` (a synthetic capture with ``gt/`` and ``gt_mesh.pl
 GT cameras, train the variant with the ``neus`` budget of ``--profile`` (config/config.yaml + the profile, then
 ``--set`` overrides), extract the mesh, keep the faces whose three vertices are labelled object (2), and compare with
 ``gt_mesh.ply`` (the object at its grasp pose, hand-canonical frame, metres) by :func:`hhor.eval.geometry.mesh_chamfer`
-— symmetric, unsquared, both directions averaged, area-uniform surface samples, no ICP, no scaling — and by the
+— symmetric, unsquared, both directions averaged, area-uniform surface samples each to the other mesh's
+surface, no ICP, no scaling — and by the
 ``evaluate`` rule's metric (:func:`hhor.eval.evaluate.score_meshes`: GT-bbox normalisation, multi-start rigid ICP).
 The pipeline's object mesh — ``split_mesh`` then ``fill_mesh`` with config.yaml's ``post`` section — is scored too,
 canonical (no ICP) and after ICP, as the ``evaluate`` rule scores ``object_filled.ply``: the Poisson fill closes

@@ -9,8 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from hhor.config import EvalConfig
 from hhor.eval.evaluate import GEOMETRY_KEYS, evaluate_object
-from hhor.eval.geometry import (align_icp, cd_hhor, chamfer_distance, chamfer_fscore, cube_rotations,
-                                kabsch_umeyama, mesh_chamfer, sample_points, unit_normalisation)
+from hhor.eval.geometry import (align_icp, cd_hhor, chamfer_distance, cube_rotations, distance_scores, kabsch_umeyama,
+                                mesh_chamfer, sample_points, surface_distances, unit_normalisation)
 
 FAST = EvalConfig(n_points=4000, icp_points=800, icp_iterations=30, hhor_samples=200)
 
@@ -29,17 +29,49 @@ def test_chamfer_and_fscore_match_brute_force():
     a, b = rng.normal(size=(300, 3)), rng.normal(size=(200, 3)) + 0.1
     d = np.linalg.norm(a[:, None] - b[None], axis=-1)
     dab, dba = d.min(1), d.min(0)
-    res = chamfer_fscore(a, b, thresholds=(0.2, 0.5))
-    assert res["cd"] == pytest.approx(0.5 * (dab.mean() + dba.mean()))
+    assert chamfer_distance(a, b) == pytest.approx(0.5 * (dab.mean() + dba.mean()))
+    res = distance_scores(dab, dba, thresholds=(0.2, 0.5))
     assert res["cd"] == pytest.approx(chamfer_distance(a, b))
+    assert res["accuracy"] == pytest.approx(dab.mean()) and res["completeness"] == pytest.approx(dba.mean())
     for i, tau in enumerate((0.2, 0.5)):
         pr, re = (dab < tau).mean(), (dba < tau).mean()
         assert res["precision"][i] == pytest.approx(pr) and res["recall"][i] == pytest.approx(re)
         assert res["fscore"][i] == pytest.approx(2 * pr * re / (pr + re))
-    far = chamfer_fscore(a, a + 100.0)
+    far = distance_scores(dab + 100.0, dba + 100.0)
     assert far["fscore"] == [0.0, 0.0]
     with pytest.raises(ValueError, match="non-empty"):
-        chamfer_fscore(a, np.zeros((0, 3)))
+        distance_scores(dab, np.zeros(0))
+    with pytest.raises(ValueError, match="non-empty"):
+        chamfer_distance(a, np.zeros((0, 3)))
+
+
+def test_surface_distances_match_the_box_formula():
+    """Distance to an axis-aligned box's surface: ‖max(|x| − h, 0)‖ outside, min(h − |x|) inside."""
+    h = np.array([0.03, 0.05, 0.02])
+    box = trimesh.creation.box(extents=2 * h)
+    box.apply_translation([0.4, -0.2, 0.1])  # off the origin, as meshes in the hand frame are
+    x = np.random.default_rng(0).uniform(-0.08, 0.08, (2000, 3))
+    q = np.abs(x) - h
+    inside = (q < 0).all(1)
+    expected = np.where(inside, -q.max(1), np.linalg.norm(np.maximum(q, 0), axis=1))
+    assert inside.sum() > 100 and (~inside).sum() > 100
+    assert surface_distances(x + [0.4, -0.2, 0.1], box) == pytest.approx(expected, abs=1e-7)
+    with pytest.raises(ValueError, match="no faces"):
+        surface_distances(x, trimesh.Trimesh(box.vertices, np.zeros((0, 3), int)))
+
+
+def test_mesh_chamfer_is_the_surfaces_distance_not_the_samples_spacing():
+    gt = trimesh.creation.icosphere(4, radius=0.05)
+    assert mesh_chamfer(gt, gt, 20_000) < 1e-7
+    spacing = chamfer_distance(sample_points(gt, 20_000, 0), sample_points(gt, 20_000, 1))
+    assert spacing > 2e-4  # samples to samples: a floor of the spacing (0.2 mm here), though the surfaces coincide
+    inner, outer = trimesh.creation.box(extents=[0.1] * 3), trimesh.creation.box(extents=[0.104] * 3)
+    # from the inner cube the outer one is 2 mm away everywhere; from the outer one the inner cube is 2 mm away off its
+    # rims and ‖(u, 2 mm)‖ / ‖(u, v, 2 mm)‖ within 2 mm of its edges / corners (u, v the overhang)
+    g = np.linspace(-0.052, 0.052, 2001)
+    u = np.maximum(np.abs(g) - 0.05, 0)
+    outer_to_inner = np.sqrt(u[:, None] ** 2 + u[None] ** 2 + 0.002 ** 2).mean()
+    assert mesh_chamfer(inner, outer, 50_000) == pytest.approx(0.5 * (0.002 + outer_to_inner), rel=3e-3)
 
 
 def test_unit_normalisation():
@@ -99,7 +131,7 @@ def test_cd_hhor_depends_on_vertex_count_and_allows_reflections():
     values = [cd_hhor(m, gt, samples=200)["cd_hhor"] for m in (pred, fine)]
     ours = [mesh_chamfer(m, gt, 20_000) for m in (pred, fine)]
     assert values[1] > 4 * values[0]  # summed over vertices: grows with the vertex count
-    assert ours[1] == pytest.approx(ours[0], rel=0.02)  # the sample-based Chamfer does not
+    assert ours[1] == pytest.approx(ours[0], rel=0.02)  # the Chamfer of the surfaces does not
     mesh = chiral_mesh()
     mesh.apply_translation([0.2, 0.2, 0.2])
     mirror = trimesh.Trimesh(mesh.vertices * [-1, 1, 1] + [0.4, 0, 0], mesh.faces[:, ::-1])
@@ -124,7 +156,8 @@ def test_evaluate_object(tmp_path):
 
     canonical = _write(gt, tmp_path / "pred_canonical.ply")  # exactly the GT, in its frame
     res = evaluate_object(canonical, gt_glb, neus, tmp_path / "e0.json", tmp_path / "e0.jpg", FAST, canonical=True)
-    assert res["cd_canonical_pct"] < 1.0 and res["fscore_1_canonical"] > 0.9 and res["cd_pct"] < 1.0
+    assert res["cd_canonical_pct"] < 1e-4 and res["fscore_1_canonical"] == 1.0  # the same surface: 0 up to float32
+    assert res["cd_pct"] < 0.2  # ICP on 800 + 4000 samples of it stops near, not at, the identity
     assert res["cd_canonical_mm"] == pytest.approx(res["cd_canonical"] * res["gt_bbox_diagonal_m"] * 1000)
     assert res["holdout_psnr_fg"] == 24.5 and res["holdout_psnr_object"] == 22.0
 

@@ -24,8 +24,8 @@ import numpy as np
 import trimesh
 
 from hhor.config import EvalConfig
-from hhor.eval.geometry import (align_icp, apply_similarity, cd_hhor, chamfer_fscore, icp, nearest_distances, rotation_angle_deg,
-                                sample_points, unit_normalisation)
+from hhor.eval.geometry import (align_icp, apply_similarity, cd_hhor, distance_scores, icp, rotation_angle_deg, sample_points,
+                                surface_distances, unit_normalisation)
 from hhor.post.meshio import load_mesh, to_jsonable, write_json
 from hhor.post.preview import distance_colors, views_of
 from hhor.viz import image_grid
@@ -41,9 +41,10 @@ GEOMETRY_KEYS = ("cd", "cd_pct", "cd_mm", "accuracy", "completeness", "fscore_1"
                  "vertices_gt", "faces_gt")
 
 
-def _scores(pred: np.ndarray, gt: np.ndarray, diag: float, suffix: str = "") -> dict:
-    """Chamfer/F-score dict of normalised samples with the key names of the JSON (``suffix`` e.g. ``_canonical``)."""
-    cf = chamfer_fscore(pred, gt, THRESHOLDS)
+def _scores(d_pg: np.ndarray, d_gp: np.ndarray, diag: float, suffix: str = "") -> dict:
+    """Chamfer/F-score dict of the normalised distances (:func:`hhor.eval.geometry.distance_scores`) with the key names
+    of the JSON (``suffix`` e.g. ``_canonical``)."""
+    cf = distance_scores(d_pg, d_gp, THRESHOLDS)
     out = {f"cd{suffix}": cf["cd"], f"cd{suffix}_pct": 100 * cf["cd"], f"cd{suffix}_mm": 1000 * cf["cd"] * diag}
     if suffix:
         out[f"cd{suffix}_m"] = cf["cd"] * diag
@@ -57,7 +58,9 @@ def _scores(pred: np.ndarray, gt: np.ndarray, diag: float, suffix: str = "") -> 
 
 
 def score_meshes(pred: trimesh.Trimesh, gt: trimesh.Trimesh, cfg: EvalConfig, canonical: bool) -> tuple[dict, dict]:
-    """All geometry metrics of ``pred`` against ``gt`` (both metres) -> (metrics dict, arrays for the preview)."""
+    """All geometry metrics of ``pred`` against ``gt`` (both metres) -> (metrics dict, arrays for the preview: the
+    normalised samples ``pred`` (P, 3), ``pred_icp`` (after ICP), ``gt`` (G, 3) and each one's distance to the other
+    surface, ``d_pred``, ``d_pred_icp`` (P,), ``d_gt``, ``d_gt_icp`` (G,))."""
     centre, diag = unit_normalisation(gt)
     pred_n = trimesh.Trimesh((pred.vertices - centre) / diag, pred.faces, process=False)
     gt_n = trimesh.Trimesh((gt.vertices - centre) / diag, gt.faces, process=False)
@@ -68,14 +71,17 @@ def score_meshes(pred: trimesh.Trimesh, gt: trimesh.Trimesh, cfg: EvalConfig, ca
     # refine the winning start on all samples (the subsample's matching noise limits its accuracy)
     reg.update(icp(p, g, reg["rotation"], reg["translation"], cfg.icp_iterations, cfg.icp_scale, initial_scale=reg["scale"]))
     p_icp = apply_similarity(p, reg["rotation"], reg["translation"], reg["scale"])
-    out = {"gt_bbox_diagonal_m": diag, "gt_bbox_centre_m": centre.tolist(), **_scores(p_icp, g, diag)}
+    pred_icp = trimesh.Trimesh(apply_similarity(pred_n.vertices, reg["rotation"], reg["translation"], reg["scale"]), pred_n.faces, process=False)
+    arrays = {"pred": p, "pred_icp": p_icp, "gt": g, "d_pred_icp": surface_distances(p_icp, gt_n), "d_gt_icp": surface_distances(g, pred_icp)}
+    out = {"gt_bbox_diagonal_m": diag, "gt_bbox_centre_m": centre.tolist(), **_scores(arrays["d_pred_icp"], arrays["d_gt_icp"], diag)}
     out["icp"] = {"scale_enabled": cfg.icp_scale, "starts": cfg.icp_starts, "start": reg["start"], "rotation": reg["rotation"].tolist(),
                   "translation_unit": reg["translation"].tolist(), "scale": reg["scale"], "rotation_deg": rotation_angle_deg(reg["rotation"]),
                   "rmse_unit": reg["rmse"], "iterations_refine": reg["iterations"], "points_starts": k, "points_refine": len(p)}
     if canonical:
-        out.update(_scores(p, g, diag, "_canonical"))
+        arrays.update(d_pred=surface_distances(p, gt_n), d_gt=surface_distances(g, pred_n))
+        out.update(_scores(arrays["d_pred"], arrays["d_gt"], diag, "_canonical"))
     out.update(cd_hhor(pred, gt, samples=cfg.hhor_samples, seed=cfg.seed))
-    return out, {"pred_icp": p_icp, "pred": p, "gt": g}
+    return out, arrays
 
 
 def _read_neus_metrics(path: str | Path | None) -> dict:
@@ -101,13 +107,12 @@ def eval_preview(arrays: dict | None, pred: trimesh.Trimesh, metrics: dict, size
     n = min(40_000, len(arrays["gt"]))
     g, p = arrays["gt"][:n], arrays["pred_icp"][:n]
     centre, extent = 0.5 * (g.min(0) + g.max(0)), float(np.linalg.norm(g.max(0) - g.min(0)))
-    tiles = views_of(p, distance_colors(nearest_distances(p, arrays["gt"]), THRESHOLDS[1]), None, size, centre, extent)
-    tiles += views_of(g, distance_colors(nearest_distances(g, arrays["pred_icp"]), THRESHOLDS[1]), None, size, centre, extent)
+    tiles = views_of(p, distance_colors(arrays["d_pred_icp"][:n], THRESHOLDS[1]), None, size, centre, extent)
+    tiles += views_of(g, distance_colors(arrays["d_gt_icp"][:n], THRESHOLDS[1]), None, size, centre, extent)
     captions = [f"pred after ICP: CD {metrics['cd_pct']:.2f}%", "colour: dist. to GT", "blue 0 .. red >=2%",
                 f"GT: F@1% {metrics['fscore_1']:.2f}", "colour: dist. to pred", ""]
-    if "cd_canonical" in metrics:
-        pc = arrays["pred"][:n]
-        tiles += views_of(pc, distance_colors(nearest_distances(pc, arrays["gt"]), THRESHOLDS[1]), None, size, centre, extent)
+    if "d_pred" in arrays:
+        tiles += views_of(arrays["pred"][:n], distance_colors(arrays["d_pred"][:n], THRESHOLDS[1]), None, size, centre, extent)
         captions += [f"pred, no ICP: CD {metrics['cd_canonical_pct']:.2f}%", "", ""]
     return image_grid(tiles, captions, columns=3, width=size)
 

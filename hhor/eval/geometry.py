@@ -1,15 +1,20 @@
 """Geometric metrics on meshes and point sets (metres unless normalised by the caller), each with its formula.
 
-Definitions used by :mod:`hhor.eval.evaluate` (P predicted samples, G ground-truth samples, ``d(x, Y) = min_{y∈Y} ‖x − y‖``):
+Definitions used by :mod:`hhor.eval.evaluate` (P predicted samples, G ground-truth samples; ``d(x, M) = min_{y∈M} ‖x − y‖``
+the distance from x to the nearest point of the *surface* M, its triangles, not of samples of it: :func:`surface_distances`):
 
 - **Normalisation** (:func:`unit_normalisation`): one similarity taken from the GT mesh and applied to *both* meshes,
   ``x ↦ (x − c) / D`` with ``c`` the centre of the GT's axis-aligned bounding box and ``D`` its diagonal length.
   After it the GT bbox diagonal is 1, so "unit size" = GT bbox diagonal, and a length ``ℓ`` in normalised units is
   ``100·ℓ`` % of the GT bbox diagonal (``ℓ·D`` metres). The same map on both keeps a known alignment intact.
-- **Chamfer** (:func:`chamfer_distance`, :func:`chamfer_fscore`): ``CD = ½ (mean_{p∈P} d(p, G) + mean_{g∈G} d(g, P))``,
-  unsquared L2, on area-uniform surface samples (:func:`sample_points`), so it does not depend on vertex counts.
-- **F-score** at threshold τ (:func:`chamfer_fscore`): precision ``Pr = |{p : d(p, G) < τ}| / |P|``, recall
-  ``Re = |{g : d(g, P) < τ}| / |G|``, ``F = 2 Pr Re / (Pr + Re)`` (0 when both are 0); τ = 0.01 and 0.02 of the unit size.
+- **Chamfer** (:func:`mesh_chamfer`, :func:`distance_scores`): ``CD = ½ (mean_{p∈P} d(p, M_G) + mean_{g∈G} d(g, M_P))``,
+  unsquared L2, P and G area-uniform surface samples (:func:`sample_points`) of the predicted and GT meshes M_P, M_G.
+  It estimates the Chamfer distance of the two surfaces without bias and does not depend on vertex counts. Distances
+  to the other mesh's *samples* instead (:func:`chamfer_distance`, kept for point sets) add a floor that depends on
+  how many are drawn: the GT orange against itself scores 0.29 / 0.23 / 0.11 % of its diagonal at 30 000 / 50 000 /
+  200 000 samples, and 0 here.
+- **F-score** at threshold τ (:func:`distance_scores`): precision ``Pr = |{p : d(p, M_G) < τ}| / |P|``, recall
+  ``Re = |{g : d(g, M_P) < τ}| / |G|``, ``F = 2 Pr Re / (Pr + Re)`` (0 when both are 0); τ = 0.01 and 0.02 of the unit size.
 - **Rigid ICP** (:func:`icp`, :func:`align_icp`): point-to-point; each step matches every source point to its nearest
   target point and solves ``min_{R∈SO(3), t, s} Σ ‖s R p_i + t − q_i‖²`` in closed form (:func:`kabsch_umeyama`:
   SVD of the cross-covariance with the sign of the last singular vector fixed so ``det R = +1``: never a
@@ -35,8 +40,9 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
 
     ``CD = ½ (mean_{x∈a} min_{y∈b} ‖x − y‖ + mean_{y∈b} min_{x∈a} ‖x − y‖)``.
 
-    Unsquared distances, averaged over points (not summed over vertices as in the original release), so the value
-    does not depend on how many points are drawn.
+    Unsquared distances, averaged over points (not summed over vertices as in the original release). On samples of
+    two surfaces it is biased upwards by their spacing, so it grows as fewer points are drawn: the metrics use
+    :func:`mesh_chamfer` and :func:`surface_distances` instead, and ICP uses this on its samples.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.ndim != 2 or a.shape[1] != 3 or b.ndim != 2 or b.shape[1] != 3 or not len(a) or not len(b):
@@ -47,13 +53,15 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def mesh_chamfer(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, n_points: int = 100_000, seed: int = 0) -> float:
-    """:func:`chamfer_distance` between ``n_points`` area-uniform surface samples of each mesh (no alignment)."""
+    """Chamfer distance of two surfaces (no alignment): ``½ (mean d(a_i, B) + mean d(b_j, A))`` over ``n_points``
+    area-uniform samples a_i of ``mesh_a`` and b_j of ``mesh_b``, each to the other mesh's surface
+    (:func:`surface_distances`)."""
     for name, m in (("first", mesh_a), ("second", mesh_b)):
         if len(m.faces) == 0:
             raise ValueError(f"mesh_chamfer: the {name} mesh has no faces")
     pa = trimesh.sample.sample_surface(mesh_a, n_points, seed=seed)[0]
     pb = trimesh.sample.sample_surface(mesh_b, n_points, seed=seed + 1)[0]
-    return chamfer_distance(pa, pb)
+    return 0.5 * (surface_distances(pa, mesh_b).mean() + surface_distances(pb, mesh_a).mean())
 
 
 def bbox_diagonal(mesh: trimesh.Trimesh) -> float:
@@ -62,9 +70,26 @@ def bbox_diagonal(mesh: trimesh.Trimesh) -> float:
 
 
 def nearest_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``d(x, b) = min_{y∈b} ‖x − y‖`` for every x in a (P, 3) against b (Q, 3) -> (P,)."""
+    """``min_{y∈b} ‖x − y‖`` for every x in a (P, 3) against the point set b (Q, 3) -> (P,)."""
     a, b = _points(a, "first"), _points(b, "second")
     return cKDTree(b).query(a)[0]
+
+
+def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
+    """``d(x, M) = min_{y∈M} ‖x − y‖`` for every x in points (P, 3) against the triangles of ``mesh`` -> (P,): the
+    exact nearest point of the surface (open3d's ``RaycastingScene``, in float32 about the mesh's bbox centre, which
+    keeps its error near 1e-7 of the mesh's size; trimesh's ``closest_point`` put some points up to 0.15 mm too far
+    from the millimetre-sized triangles of the synthetic orange)."""
+    import open3d as o3d
+
+    points = _points(points, "query")
+    if len(mesh.faces) == 0:
+        raise ValueError("surface_distances: the mesh has no faces")
+    centre = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices - centre, np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    return scene.compute_distance(o3d.core.Tensor(np.asarray(points - centre, np.float32))).numpy().astype(float)
 
 
 def _points(x: np.ndarray, name: str) -> np.ndarray:
@@ -74,13 +99,16 @@ def _points(x: np.ndarray, name: str) -> np.ndarray:
     return x
 
 
-def chamfer_fscore(pred: np.ndarray, gt: np.ndarray, thresholds=(0.01, 0.02)) -> dict:
-    """Chamfer and F-scores between predicted (P, 3) and GT (G, 3) samples (formulas in the module docstring).
+def distance_scores(d_pg: np.ndarray, d_gp: np.ndarray, thresholds=(0.01, 0.02)) -> dict:
+    """Chamfer and F-scores (formulas in the module docstring) from the predicted samples' distances to the GT surface
+    ``d_pg`` (P,) and the GT samples' distances to the predicted surface ``d_gp`` (G,).
 
-    Returns ``cd``, ``accuracy`` (mean d(p, G)), ``completeness`` (mean d(g, P)) and, per threshold τ,
-    ``precision``/``recall``/``fscore`` lists in the order of ``thresholds`` (same units as the points).
+    Returns ``cd``, ``accuracy`` (mean d_pg), ``completeness`` (mean d_gp) and, per threshold τ,
+    ``precision``/``recall``/``fscore`` lists in the order of ``thresholds`` (same units as the distances).
     """
-    d_pg, d_gp = nearest_distances(pred, gt), nearest_distances(gt, pred)
+    d_pg, d_gp = np.asarray(d_pg, float), np.asarray(d_gp, float)
+    if d_pg.ndim != 1 or d_gp.ndim != 1 or not len(d_pg) or not len(d_gp):
+        raise ValueError(f"distance_scores needs two non-empty 1-D distance arrays, got shapes {d_pg.shape} and {d_gp.shape}")
     out = {"cd": 0.5 * (d_pg.mean() + d_gp.mean()), "accuracy": d_pg.mean(), "completeness": d_gp.mean(),
            "precision": [], "recall": [], "fscore": []}
     for tau in thresholds:
