@@ -22,7 +22,7 @@ synthesize:
   fps: 30.0
   duration_s: 10.0
   speed: 1.0          # turning speed: 0.5 slow, 1 normal, 2 fast (paper appendix)
-  slip_mm: 2.0        # hand-object slip amplitude (translation)
+  slip_mm: 2.0        # hand-object slip amplitude (translation; zero mean over the clip, so gt_mesh.ply is the mean pose)
   slip_deg: 2.0       # hand-object slip amplitude (rotation)
   hand_mesh: own      # own: render the hand model; webxr: render the shared rigged hand (../shared/hands)
   webxr_hand_dir: ../shared/hands/webxr-generic-hand

@@ -54,6 +54,8 @@ def test_slip_amplitude_and_zero_slip():
     angle = np.rad2deg(Rotation.from_matrix(T[:, :3, :3]).magnitude())
     assert 0.8e-3 < shift.max() <= 2e-3 + 1e-9 and 0.8 < angle.max() <= 2.0 + 1e-9
     assert np.abs(np.diff(T[:, :3, 3], axis=0)).max() < 2e-4  # smooth: < 0.2 mm per frame
+    # about the grasp: zero mean over the clip, so gt_mesh.ply (the grasp pose) is where the object sits on average
+    assert np.abs(T[:, :3, 3].mean(0)).max() < 1e-12 and np.abs(Rotation.from_matrix(T[:, :3, :3]).as_rotvec().mean(0)).max() < 1e-12
 
 
 @pytest.fixture(scope="module")

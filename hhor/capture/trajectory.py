@@ -43,7 +43,10 @@ def slip_transforms(times_s: np.ndarray, duration_s: float, slip_mm: float, slip
     """Small smooth rigid perturbations of the object in the hand (the grasp slips a little).
 
     Each of the 3 translation and 3 rotation components is a sum of two low-frequency sinusoids with random
-    phases, scaled so its peak magnitude over the clip is ``slip_mm`` millimetres / ``slip_deg`` degrees.
+    phases, less its mean over ``times_s``, scaled so its peak magnitude over the clip is ``slip_mm`` millimetres /
+    ``slip_deg`` degrees. The mean makes the grasp pose (where ``gt_mesh.ply`` is) the object's mean pose over the
+    clip, which is where one static reconstruction puts it: 0.5–2 cycles of a sinusoid leave a mean of up to 0.6 of
+    its peak, and without it the grasp was 0.3–0.5 mm and 0.47° from the mean pose.
 
     Returns:
         (T, 4, 4) transforms applied in the object's grasp frame (object -> object'), identity for zero slip.
@@ -53,6 +56,7 @@ def slip_transforms(times_s: np.ndarray, duration_s: float, slip_mm: float, slip
     freq = rng.uniform(0.5, 2.0, (2, 6))
     phase = rng.uniform(0, 2 * np.pi, (2, 6))
     wave = np.sin(2 * np.pi * freq[0] * tau + phase[0]) + 0.5 * np.sin(2 * np.pi * freq[1] * tau + phase[1])
+    wave -= wave.mean(axis=0)
     wave /= np.maximum(np.abs(wave).max(axis=0, keepdims=True), 1e-9)
     T = np.tile(np.eye(4), (len(tau), 1, 1))
     T[:, :3, :3] = Rotation.from_rotvec(np.deg2rad(slip_deg) * wave[:, 3:] / np.sqrt(3)).as_matrix()
