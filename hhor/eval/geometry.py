@@ -78,7 +78,7 @@ def nearest_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def surface_distances(points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
     """``d(x, M) = min_{y∈M} ‖x − y‖`` for every x in points (P, 3) against the triangles of ``mesh`` -> (P,): the
     exact nearest point of the surface (open3d's ``RaycastingScene``, in float32 about the mesh's bbox centre, which
-    keeps its error near 1e-7 of the mesh's size; trimesh's ``closest_point`` put some points up to 0.15 mm too far
+    keeps its error near 1e-7 of the mesh's size; trimesh's ``closest_point`` put some points over 0.1 mm too far
     from the millimetre-sized triangles of the synthetic orange)."""
     import open3d as o3d
 
