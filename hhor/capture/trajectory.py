@@ -45,8 +45,8 @@ def slip_transforms(times_s: np.ndarray, duration_s: float, slip_mm: float, slip
     Each of the 3 translation and 3 rotation components is a sum of two low-frequency sinusoids with random
     phases, less its mean over ``times_s``, scaled so its peak magnitude over the clip is ``slip_mm`` millimetres /
     ``slip_deg`` degrees. The mean makes the grasp pose (where ``gt_mesh.ply`` is) the object's mean pose over the
-    clip, which is where one static reconstruction puts it: 0.5–2 cycles of a sinusoid leave a mean of up to 0.6 of
-    its peak, and without it the grasp was 0.3–0.5 mm and 0.47° from the mean pose.
+    clip, which is where one static reconstruction puts it: 0.5–2 cycles do not average to zero, and without the
+    mean taken out the grasp was 0.3–0.5 mm and 0.47° from the mean pose (bench/RESULTS.md, *The metric re-scored*).
 
     Returns:
         (T, 4, 4) transforms applied in the object's grasp frame (object -> object'), identity for zero slip.
