@@ -139,6 +139,10 @@ neus:
                          # object probability (hhor.neus.deformation); field: the paper's per-point SE(3) field.
                          # object_rigid gave the lower table1 Chamfer (14 objects, 0.0158 vs 0.0179; bench/RESULTS.md)
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
+  gate_resolution: 64   # object_rigid: the gate (the semantic head's object probability) is read from a lattice of 64^3
+                        # vertices over the bounding cube, re-tabulated every gate_every iterations; 0: the head at every
+                        # point of every warp (slower)
+  gate_every: 50
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)
   checkpoint_every: 500  # iterations between saves of resume.pt, from which a stopped training goes on

@@ -142,6 +142,8 @@ class NeusConfig:
     weight_deformation: float = 10.0
     deformation_model: Literal["field", "object_rigid"] = "object_rigid"  # object_rigid: one gated rigid motion per frame; field: the paper's SE(3) field
     deformation_anneal: bool = True  # coarse-to-fine frequencies of the deformation field's encoding (Nerfies)
+    gate_resolution: int = 64  # object_rigid: lattice vertices per axis the gate (object probability) is tabulated on; 0: exact
+    gate_every: int = 50  # object_rigid: iterations between tabulations of the gate
     holdout_every: int = 10
     train_interpolated: bool = False  # tracked cameras: keep the frames whose camera was interpolated (see hhor.neus.data)
     checkpoint_every: int = 500

@@ -486,13 +486,13 @@ def test_a_killed_training_resumes_from_a_file_that_is_not_a_rule_output(tmp_pat
     outputs, which Snakemake deletes before it reruns a job. A new trainer (another process: other global RNG state)
     goes on from it and ends bit for bit where an uninterrupted training does; ``write_outputs`` writes
     ``checkpoint.pt`` last and removes ``resume.pt``."""
-    straight = _tiny_trainer(tmp_path / "straight", "ours", iterations=10)
+    straight = _tiny_trainer(tmp_path / "straight", "ours", iterations=10, gate_every=3)  # the gate of iteration 3 is resumed
     straight.train(progress_bar=False)
-    trainer = _tiny_trainer(tmp_path, "ours", iterations=10)
+    trainer = _tiny_trainer(tmp_path, "ours", iterations=10, gate_every=3)
     trainer.train(iterations=5, progress_bar=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["resume.pt", "straight"]
     torch.manual_seed(123)
-    resumed = _tiny_trainer(tmp_path, "ours", iterations=10)
+    resumed = _tiny_trainer(tmp_path, "ours", iterations=10, gate_every=3)
     stats = resumed.train(progress_bar=False)
     assert resumed.iteration == 10 and stats["iterations"] == 10
     assert resumed.sampler.step == 10
@@ -948,6 +948,60 @@ def test_renderer_gates_the_object_motion_by_the_object_probability():
         field.semantic_head[-1].bias[0] = 20.0
     assert torch.allclose(model.object_probability(x), p)
     assert torch.equal(model.warp(x, torch.tensor([0, 0, 0])), x)
+
+
+def test_tabulated_gate_is_the_head_at_the_lattice_and_trilinear_between():
+    """With ``gate_resolution`` G the gate is read from the head's object probability tabulated at the G³ lattice
+    vertices over [−1, 1]³: at a vertex it is the head's value there (a transposed table would give another
+    vertex's: the field is not symmetric), at a cell centre the mean of the cell's 8 corner values, and outside the
+    cube the value at the nearest border point. Resolution 1 is refused."""
+    from hhor.neus.deformation import ObjectMotion
+    from hhor.neus.renderer import NeuSRenderer
+
+    torch.manual_seed(0)
+    field = make_field("grid", grid_resolution=16)
+    with torch.no_grad():  # a head that varies at the lattice's scale
+        for parameter in field.parameters():
+            parameter.normal_(0.0, 0.5)
+    G = 9
+    model = NeuSRenderer(field, 2, ObjectMotion(2), gate_resolution=G)
+    step = 2.0 / (G - 1)
+    ijk = torch.tensor([[1, 2, 5], [7, 0, 3], [4, 8, 6]])
+    vertices = -1.0 + step * ijk.float()
+    exact = model.object_probability(vertices)
+    assert exact.std() > 0.01
+    assert torch.allclose(model.gate(vertices), exact, atol=1e-6)
+    corners = torch.tensor([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], dtype=torch.float32)
+    low = -1.0 + step * torch.tensor([[2.0, 5.0, 1.0], [6.0, 0.0, 7.0]])
+    centres = low + 0.5 * step
+    corner_means = torch.stack([model.object_probability(p + step * corners).mean() for p in low])
+    assert torch.allclose(model.gate(centres), corner_means, atol=1e-6)
+    outside = torch.tensor([[1.7, -0.25, -3.0]])
+    assert torch.allclose(model.gate(outside), model.gate(outside.clamp(-1.0, 1.0)), atol=1e-6)
+    assert model.gate_volume.shape == (1, 1, G, G, G)
+    with pytest.raises(ValueError, match="gate_resolution"):
+        NeuSRenderer(field, 2, ObjectMotion(2), gate_resolution=1)
+
+
+def test_trainer_tabulates_the_gate_on_schedule_and_keeps_it_in_checkpoints(tmp_path):
+    """``ours`` with the object motion re-tabulates the gate every ``gate_every`` iterations and once after the
+    last step (for the renders and the mesh); the checkpoint carries it, so a restored trainer reads the same gate;
+    ``gate_resolution: 0`` evaluates the head at every point and never tabulates. ``gate_every: 0`` is refused."""
+    trainer = _tiny_trainer(tmp_path, "ours", iterations=7, gate_every=3)
+    calls = []
+    tabulate = trainer.model.tabulate_gate
+    trainer.model.tabulate_gate = lambda: (calls.append(trainer.iteration), tabulate())
+    trainer.write_outputs(trainer.train(progress_bar=False))
+    assert calls == [0, 3, 6, 7]
+    restored = build_trainer(tmp_path / "checkpoint.pt", replace(TINY, iterations=7, gate_every=3))
+    x = torch.rand(50, 3) * 2 - 1
+    assert torch.equal(restored.model.gate_volume, trainer.model.gate_volume)
+    assert torch.equal(restored.model.gate(x), trainer.model.gate(x))
+    exact = _tiny_trainer(tmp_path / "exact", "ours", iterations=2, gate_resolution=0)
+    exact.train(progress_bar=False)
+    assert exact.model.gate_volume is None
+    with pytest.raises(ValueError, match="gate_every"):
+        _tiny_trainer(tmp_path / "bad", "ours", gate_every=0)
 
 
 def test_object_rigid_deformation_model_trains_and_fills_held_out_codes(tmp_path):

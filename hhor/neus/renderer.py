@@ -44,13 +44,15 @@ class NeuSRenderer(nn.Module):
         field: a :class:`~hhor.neus.fields.Field`.
         n_frames: number of frames (appearance / deformation codes).
         deformation: optional :class:`~hhor.neus.deformation.DeformationField` or
-            :class:`~hhor.neus.deformation.ObjectMotion` (gated by :meth:`object_probability`).
+            :class:`~hhor.neus.deformation.ObjectMotion` (gated by :meth:`gate`).
         variance_init: initial ``v`` (NeuS: 0.3, i.e. s = 20).
+        gate_resolution: vertices per axis of the lattice the gate is tabulated on (:meth:`tabulate_gate`); 0: the
+            semantic head at every point.
     """
 
     def __init__(self, field: Field, n_frames: int, deformation: DeformationField | ObjectMotion | None = None, variance_init: float = 0.3,
                  n_samples: int = 64, n_importance: int = 64, up_sample_steps: int = 4, skip_weight: float = 0.0,
-                 eikonal_fraction: float = 1.0):
+                 eikonal_fraction: float = 1.0, gate_resolution: int = 0):
         super().__init__()
         self.field, self.deformation = field, deformation
         self.variance = nn.Parameter(torch.tensor(variance_init))
@@ -60,6 +62,10 @@ class NeuSRenderer(nn.Module):
         self.skip_weight, self.eikonal_fraction = float(skip_weight), float(eikonal_fraction)
         self.register_buffer("background_logits", torch.tensor(BACKGROUND_LOGITS), persistent=False)
         self.s_floor = 0.0  # scheduled lower bound of s (set by the trainer; 0: s is purely learned)
+        if gate_resolution < 0 or gate_resolution == 1:
+            raise ValueError(f"neus.gate_resolution must be 0 (the semantic head at every point) or >= 2, got {gate_resolution}")
+        self.gate_resolution = int(gate_resolution)
+        self.gate_volume: torch.Tensor | None = None  # (1, 1, G, G, G) tabulated gate, [z, y, x]; None: not yet tabulated
 
     def inv_s(self) -> torch.Tensor:
         """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor. At the default
@@ -76,12 +82,40 @@ class NeuSRenderer(nn.Module):
         logits = self.field.semantic(self.field.geometry(x)[1])
         return torch.sigmoid(logits[:, 2] - logits[:, 1])
 
+    @torch.no_grad()
+    def tabulate_gate(self, chunk: int = 65536) -> None:
+        """Evaluate :meth:`object_probability` on the ``G = gate_resolution`` lattice of vertices spanning [−1, 1]³
+        into ``gate_volume`` (1, 1, G, G, G), indexed [z, y, x], which :meth:`gate` then reads trilinearly. The
+        trainer re-tabulates it every ``neus.gate_every`` iterations. The head evaluated at every point of every
+        warp took a fifth of an ``ours`` training (8.8 → 7.0 CPU minutes: bench/RESULTS.md, the gate on a lattice),
+        and the gate needs no finer detail than the lattice's (2/(G−1) of the bounding sphere's radius; the slip is
+        mm, the hand–object transition wider)."""
+        device = self.variance.device
+        axis = torch.linspace(-1.0, 1.0, self.gate_resolution, device=device)
+        z, y, x = torch.meshgrid(axis, axis, axis, indexing="ij")
+        points = torch.stack([x, y, z], -1).reshape(-1, 3)
+        values = torch.cat([self.object_probability(points[i:i + chunk]) for i in range(0, len(points), chunk)])
+        self.gate_volume = values.reshape(1, 1, *z.shape)
+
+    @torch.no_grad()
+    def gate(self, x: torch.Tensor) -> torch.Tensor:
+        """The object motion's gate (P,) at points ``x`` (P, 3): :meth:`object_probability`, read from the lattice of
+        :meth:`tabulate_gate` when ``gate_resolution`` > 0 (tabulated first if it is not yet; clamped to its border
+        outside [−1, 1]³). No gradient, as for the head itself."""
+        if not self.gate_resolution:
+            return self.object_probability(x)
+        if self.gate_volume is None:
+            self.tabulate_gate()
+        grid = x.detach().to(self.gate_volume.dtype).reshape(1, -1, 1, 1, 3)  # grid_sample's (x, y, z) read [z, y, x]
+        return F.grid_sample(self.gate_volume, grid, mode="bilinear", padding_mode="border", align_corners=True).reshape(-1)
+
     def warp(self, x: torch.Tensor, frame_ids: torch.Tensor | None) -> torch.Tensor:
         """Observation-frame points (P, 3) -> canonical (identity without a deformation model). A gated model's
-        gate is the object probability at the unwarped point (the slip is mm, the gate's transition wider)."""
+        gate (:meth:`gate`) is the object probability at the unwarped point (the slip is mm, the gate's transition
+        wider)."""
         if self.deformation is None:
             return x
-        gate = self.object_probability(x) if self.deformation.gated else None
+        gate = self.gate(x) if self.deformation.gated else None
         return self.deformation(x, frame_ids, gate)
 
     def forward(self, rays_o: torch.Tensor, rays_d: torch.Tensor, frame_ids: torch.Tensor | None, cos_anneal_ratio: float = 1.0,

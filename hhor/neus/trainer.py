@@ -156,7 +156,9 @@ class Trainer:
         deformation = make_deformation(cfg.deformation_model, n) if self.variant.deformation else None
         self.model = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
                                   up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight,
-                                  eikonal_fraction=cfg.eikonal_fraction).to(self.device)
+                                  eikonal_fraction=cfg.eikonal_fraction, gate_resolution=cfg.gate_resolution).to(self.device)
+        if cfg.gate_every < 1:
+            raise ValueError(f"neus.gate_every must be >= 1 (iterations between tabulations of the gate), got {cfg.gate_every}")
         self.poses = PoseRefinement(n).to(self.device) if self.variant.pose_refinement else None
         grid_params = [p for name, p in self.model.named_parameters() if name.endswith("grid.table")]
         # the object's per-frame twists (object_rigid) are per-frame se(3) like the pose corrections: same lr and decay
@@ -243,10 +245,21 @@ class Trainer:
         return rays_o, rays_d, frame, rgb.to(self.device), label.to(self.device), class_weights[label].to(self.device)
 
     # ----------------------------------------------------------------- training
+    def _tabulate_gate(self) -> None:
+        """Re-tabulate the object motion's gate (:meth:`NeuSRenderer.tabulate_gate`) from the current semantic head
+        every ``neus.gate_every`` iterations and at the end of the joint iterations (the scene the pose polish,
+        the renders and the mesh use)."""
+        deformation = self.model.deformation
+        if deformation is None or not deformation.gated or not self.cfg.gate_resolution:
+            return
+        if self.iteration % self.cfg.gate_every == 0 or self.iteration == self.cfg.iterations:
+            self.model.tabulate_gate()
+
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms."""
         self.model.train()
         cos_ratio = self._set_schedules()
+        self._tabulate_gate()
         rays_o, rays_d, frame, rgb, label, ray_weight = self._batch()
         out = self.model(rays_o, rays_d, frame, cos_anneal_ratio=cos_ratio, perturb=True,
                          divergence_points=2048 if self.variant.deformation else 0)
@@ -288,6 +301,7 @@ class Trainer:
         self.model.train()  # as trained: the normals' dependence on the points is part of the pose Jacobian
         self.model.requires_grad_(False)
         cos_ratio = self._set_schedules()
+        self._tabulate_gate()
 
         def render(frame, u, v, twists):
             rays_o, rays_d = pixel_rays(self.K, self.c2w[frame] @ se3_exp(twists), u, v)
@@ -369,7 +383,7 @@ class Trainer:
                 "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
                 "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model,
                 "pose_polish": None if self.pose_polish is None else self.pose_polish.state_dict(),
-                "fingerprint": self.fingerprint, "torch_rng": torch.get_rng_state(),
+                "gate_volume": self.model.gate_volume, "fingerprint": self.fingerprint, "torch_rng": torch.get_rng_state(),
                 "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None}
 
     def save(self, path: str | Path) -> None:
@@ -395,6 +409,8 @@ class Trainer:
             raise ValueError(f"checkpoint {path} has deformation model {model!r}, the config says neus.deformation_model "
                              f"{self.cfg.deformation_model!r}: delete the checkpoint to train afresh, or set it back")
         self.model.load_state_dict(state["model"])
+        gate = state.get("gate_volume")  # tabulated by this state's semantic head (None: tabulated when first needed)
+        self.model.gate_volume = gate.to(self.device) if gate is not None and self.cfg.gate_resolution == gate.shape[-1] else None
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
         self.optimizer.load_state_dict(state["optimizer"])  # its learning rates and decays: set by _set_schedules
@@ -459,6 +475,7 @@ class Trainer:
         mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none).
         Held-out frames are rendered, and their cameras written, with :meth:`fill_untrained_frames`. Then, last,
         ``checkpoint.pt`` with the state these came from, and ``resume.pt`` goes."""
+        self._tabulate_gate()  # after the last step: the final scene's gate, for these renders and the mesh
         self.fill_untrained_frames()
         np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c(),
                  observed=self.scene.observed)

@@ -133,6 +133,8 @@ properties:
       weight_deformation: {type: number, minimum: 0}
       deformation_model: {enum: [field, object_rigid]}
       deformation_anneal: {type: boolean}
+      gate_resolution: {type: integer, minimum: 0}
+      gate_every: {type: integer, minimum: 1}
       holdout_every: {type: integer, minimum: 0}
       train_interpolated: {type: boolean}
       checkpoint_every: {type: integer, minimum: 1}
