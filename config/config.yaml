@@ -90,8 +90,8 @@ neus:
                         # 256 was no better at this budget, with 1.25 GB checkpoints (bench/RESULTS.md)
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
   semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
-  iterations: 2000      # default profile: ours trains in 8-10 min with one thread beside another training on this 2-core
-                        # CPU (grid backend); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
+  iterations: 2000      # default profile: ours trains in 6.7-7.9 min with one thread beside another training on this 2-core
+                        # CPU (grid backend; bench/RESULTS.md, the gate on a lattice); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
                         # config/profiles/long.yaml: 4000, a lower Chamfer again in twice the time ("the long profile")
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)

@@ -86,10 +86,9 @@ class NeuSRenderer(nn.Module):
     def tabulate_gate(self, chunk: int = 65536) -> None:
         """Evaluate :meth:`object_probability` on the ``G = gate_resolution`` lattice of vertices spanning [−1, 1]³
         into ``gate_volume`` (1, 1, G, G, G), indexed [z, y, x], which :meth:`gate` then reads trilinearly. The
-        trainer re-tabulates it every ``neus.gate_every`` iterations. The head evaluated at every point of every
-        warp took a fifth of an ``ours`` training (8.8 → 7.0 CPU minutes: bench/RESULTS.md, the gate on a lattice),
-        and the gate needs no finer detail than the lattice's (2/(G−1) of the bounding sphere's radius; the slip is
-        mm, the hand–object transition wider)."""
+        trainer re-tabulates it every ``neus.gate_every`` iterations. Evaluating the head at every point of every
+        warp instead cost a fifth of an ``ours`` training (8.8 against 7.0 CPU minutes: bench/RESULTS.md, the gate
+        on a lattice). At 64 a lattice cell (2/(G−1) of the bounding sphere's radius) is 2.6–4 mm on the bench's captures."""
         device = self.variance.device
         axis = torch.linspace(-1.0, 1.0, self.gate_resolution, device=device)
         z, y, x = torch.meshgrid(axis, axis, axis, indexing="ij")
