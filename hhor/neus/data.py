@@ -29,6 +29,8 @@ from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image
 
+FOREARM = 3  # label of the forearm in the GT semantic maps (hhor.capture.synthesize)
+
 
 @dataclass
 class Scene:
@@ -36,6 +38,8 @@ class Scene:
 
     Attributes:
         images: (N, H, W, 3) uint8. labels: (N, H, W) uint8, 0 bg / 1 hand / 2 object.
+        forearm: (N, H, W) bool, the pixels of the GT maps' forearm (label 3; background in ``labels``), or None
+        (estimated maps do not have it).
         K: (3, 3) float32. c2w: (N, 4, 4) float32, normalised frame. scale_mat: (4, 4) float64, normalised -> world.
         train_ids, holdout_ids: frame indices; every ``holdout_every``-th frame is held out; frames with an
         interpolated camera are in neither (unless the scene was loaded with ``use_interpolated``).
@@ -48,6 +52,7 @@ class Scene:
     scale_mat: np.ndarray
     train_ids: np.ndarray
     holdout_ids: np.ndarray
+    forearm: torch.Tensor | None = None
 
     @property
     def hw(self) -> tuple[int, int]:
@@ -83,12 +88,18 @@ def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, o
     write_cameras(out_dir, gt["K"], at_frames(gt, idx, str(capture_dir))["w2c"], points, margin)
 
 
+def load_forearm(source: str | Path, frames_meta: dict) -> np.ndarray | None:
+    """(N, H, W) bool forearm pixels (label 3) of a GT ``semantic.npz``; None for PNG label maps (0/1/2 only)."""
+    source = Path(source)
+    return load_semantic_at_frames(source, frames_meta["source_indices"]) == FOREARM if source.suffix == ".npz" else None
+
+
 def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> np.ndarray:
     """(N, H, W) uint8 labels 0/1/2 from a GT ``semantic.npz`` or a directory of PNG label maps."""
     source = Path(source)
     if source.suffix == ".npz":
         labels = load_semantic_at_frames(source, frames_meta["source_indices"])
-        labels = np.where(labels == 3, 0, labels).astype(np.uint8)  # forearm is background for the object
+        labels = np.where(labels == FOREARM, 0, labels).astype(np.uint8)  # forearm is background for the object
     else:
         files = [source / f"{i:06d}.png" for i in range(n_frames)]
         missing = [str(f) for f in files if not f.is_file()]
@@ -155,8 +166,10 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     if not (use & ~holdout).any():
         raise ValueError(f"{cameras_dir / 'cameras.npz'}: no frame to train on ({int(observed.sum())} of {n} observed, "
                          f"every {holdout_every}th held out)")
+    forearm = load_forearm(semantics, meta)
     return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
-                 torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout & use], ids[holdout & use])
+                 torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout & use], ids[holdout & use],
+                 None if forearm is None else torch.from_numpy(forearm))
 
 
 def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

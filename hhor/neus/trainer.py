@@ -54,6 +54,7 @@ from hhor.neus.pose_polish import PosePolish
 from hhor.neus.poses import PoseRefinement, se3_exp
 from hhor.neus.renderer import NeuSRenderer
 from hhor.neus.sampler import GuidedRaySampler, silhouette_band
+from hhor.neus.visual_hull import fit_sdf, occupancy_sdf, visual_hull
 from hhor.video import write_image
 from hhor.viz import image_grid
 
@@ -176,6 +177,10 @@ class Trainer:
         train_labels = scene.labels[scene.train_ids].numpy()
         start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
         eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
+        unknown = None  # what the forearm hides is not background: its pixels are never drawn
+        if cfg.forearm == "unknown" and scene.forearm is not None:
+            unknown = scene.forearm[scene.train_ids].numpy()
+            eligible &= ~unknown
         pool = None
         if self.variant.guided_sampling and cfg.background_band > 0:
             pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
@@ -187,7 +192,7 @@ class Trainer:
         self.total_iterations = cfg.iterations + self.polish_iterations
         self.pose_polish = None
         if self.polish_iterations:
-            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed)
+            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed, unknown=unknown)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.fingerprint = training_fingerprint(cfg, scene)
@@ -315,6 +320,19 @@ class Trainer:
         self.iteration += 1
         return {"polish_kept": stats["kept"], "polish_cost": stats["cost"]}
 
+    def _init_from_visual_hull(self) -> None:
+        """Before the first step: fit the SDF to the visual hull of the trained frames' masks
+        (:mod:`hhor.neus.visual_hull`), with the field as the first step sees it (coarse-to-fine at its start)."""
+        self._set_schedules()
+        ids = self.scene.train_ids
+        labels = self.scene.labels[ids].numpy()
+        if self.cfg.forearm == "unknown" and self.scene.forearm is not None:  # the forearm may hide the object: no carving
+            labels = np.where(self.scene.forearm[ids].numpy(), 1, labels)
+        occupancy = visual_hull(self.scene.K.numpy(), self.scene.c2w[ids].numpy(), labels, self.cfg.hull_resolution)
+        stats = fit_sdf(self.model.field, occupancy_sdf(occupancy), seed=self.cfg.seed)
+        print(f"NeuS {self.variant_name}: SDF fitted to the visual hull of {len(ids)} frames ({occupancy.mean():.1%} of the "
+              f"{self.cfg.hull_resolution}³ lattice; mean |error| {stats['error']:.4f} within the band)", file=sys.stderr)
+
     def _fix_gauge(self) -> None:
         """Keep the reconstruction in the cameras' frame: the images cannot see a world motion common to all pose
         corrections, nor a motion common to all the object's per-frame motions (it moves the canonical object), so
@@ -332,6 +350,8 @@ class Trainer:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.iteration == 0:
             self._resume()
+        if self.iteration == 0 and self.cfg.init == "visual_hull":
+            self._init_from_visual_hull()
         ckpt = self.out_dir / RESUME_FILE
         target = self.total_iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}
