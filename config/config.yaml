@@ -127,9 +127,6 @@ neus:
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
   forearm: background   # GT maps' forearm pixels: background (the object's mask loss says empty there), or unknown (never
                         # drawn: the forearm can hide the object)
-  init: sphere          # the SDF's start: sphere (NeuS's, inside the object) or visual_hull (fitted to the visual hull
-                        # of the trained frames' masks before the first step; hhor.neus.visual_hull)
-  hull_resolution: 128  # init visual_hull: lattice vertices per axis of the hull
   s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned; 300 about
                         # level, 1500 worse: bench/RESULTS.md, the sharpness floor)
   s_until: 0.5          # fraction of iterations at which the floor reaches s_end

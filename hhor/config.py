@@ -133,8 +133,6 @@ class NeusConfig:
     cos_anneal: float = 0.1
     variance_init: float = 0.3  # initial s = exp(10·v) (NeuS: 0.3, s = 20)
     forearm: Literal["background", "unknown"] = "background"  # GT maps' forearm pixels: background, or never drawn
-    init: Literal["sphere", "visual_hull"] = "sphere"  # the SDF's start: NeuS's sphere, or fitted to the masks' visual hull
-    hull_resolution: int = 128  # init visual_hull: lattice vertices per axis of the hull over the bounding cube
     s_end: float = 600.0  # scheduled floor of s rises geometrically from exp(10·variance_init) to this; 0: off
     s_until: float = 0.5  # fraction of iterations at which the floor reaches s_end
     guided_weighting: Literal["none", "silhouette", "all"] = "silhouette"  # guided sampling: which losses get π/q ray weights

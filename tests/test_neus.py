@@ -787,6 +787,23 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
         load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
 
 
+def test_gt_semantic_maps_keep_the_forearm_apart(tmp_path):
+    """From a GT ``semantic.npz`` (at the frames' source indices) the forearm (label 3) is background in
+    ``Scene.labels`` and flagged in ``Scene.forearm``; PNG maps (0/1/2, estimated) have no forearm."""
+    _write_views(tmp_path)
+    gt = np.zeros((40, 8, 10), np.uint8)
+    gt[:, :, :3], gt[:, :, 3:5], gt[:, :, 5:] = 3, 1, 2
+    gt[::2, 0, :] = 0  # tells the frames apart: even GT frames have a background top row
+    np.savez(tmp_path / "semantic.npz", labels=gt)
+    meta = json.loads((tmp_path / "frames.json").read_text())
+    meta["source_indices"] = [2 * i + 1 for i in range(20)]  # the odd GT frames
+    (tmp_path / "frames.json").write_text(json.dumps(meta))
+    scene = load_scene(tmp_path, tmp_path / "cams", tmp_path / "semantic.npz")
+    expected = np.where(gt[1::2] == 3, 0, gt[1::2])
+    assert np.array_equal(scene.labels.numpy(), expected) and np.array_equal(scene.forearm.numpy(), gt[1::2] == 3)
+    assert load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels").forearm is None
+
+
 def test_se3_exp_against_the_matrix_exponential():
     xi = 0.3 * torch.randn(6, 6, generator=torch.Generator().manual_seed(1))
     twist = torch.zeros(6, 4, 4)
@@ -1032,96 +1049,10 @@ def test_object_rigid_deformation_model_trains_and_fills_held_out_codes(tmp_path
         field.load(tmp_path / "checkpoint.pt")
 
 
-def _ball_views(radius: float, n: int = 20, size: int = 48):
-    """K, c2w (n, 4, 4) of cameras at distance 3 spread over the sphere of directions (none on the y axis) and
-    their (n, size, size) label maps of a ball of ``radius`` at the origin (2 inside its silhouette)."""
-    from hhor.neus.data import look_at_origin
-
-    K = np.array([[size * 1.2, 0, size / 2], [0, size * 1.2, size / 2], [0, 0, 1.0]])
-    k = np.arange(n) + 0.5
-    y = 1 - 2 * k / n
-    phi = math.pi * (1 + 5**0.5) * k
-    dirs = np.stack([np.sqrt(1 - y**2) * np.cos(phi), y * 0.95, np.sqrt(1 - y**2) * np.sin(phi)], 1)
-    c2w = np.stack([look_at_origin(3 * d / np.linalg.norm(d)) for d in dirs])
-    v, u = np.mgrid[0:size, 0:size] + 0.5
-    labels = []
-    for T in c2w:
-        d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1) @ T[:3, :3].T
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        o = T[:3, 3]
-        b = (d * o).sum(-1)
-        labels.append(np.where(b**2 - (o @ o - radius**2) > 0, 2, 0).astype(np.uint8))
-    return K, c2w, np.stack(labels)
-
-
-def test_visual_hull_of_a_ball_and_its_signed_distance():
-    """The visual hull of a ball of radius 0.5 seen by 20 cameras from all sides holds every lattice point inside
-    the ball (the masks grown by a pixel) and none much outside it (between the views' cones it bulges a little);
-    a view that sees only background carves everything it sees, unless one background vote is allowed. The
-    signed distance of the ball's occupancy is |x| − 0.5 within a lattice step; an empty hull is refused."""
-    from hhor.neus.visual_hull import lattice_points, occupancy_sdf, visual_hull
-
-    K, c2w, labels = _ball_views(0.5)
-    G = 33
-    r = np.linalg.norm(lattice_points(G), axis=1).reshape(G, G, G)
-    hull = visual_hull(K, c2w, labels, G)
-    step = 2.0 / (G - 1)
-    assert hull[r < 0.5 - step].all()
-    assert not hull[r > 0.5 + 0.1].any()
-    blind = np.concatenate([labels, np.zeros_like(labels[:1])])
-    c2w_blind = np.concatenate([c2w, c2w[:1]])
-    assert not visual_hull(K, c2w_blind, blind, G).any()
-    assert np.array_equal(visual_hull(K, c2w_blind, blind, G, max_background=1), hull)
-    sdf = occupancy_sdf(r < 0.5)
-    near = np.abs(r - 0.5) < 0.2
-    assert np.abs(sdf[near] - (r[near] - 0.5)).max() <= step
-    with pytest.raises(ValueError, match="empty"):
-        occupancy_sdf(np.zeros((G, G, G), bool))
-
-
-def test_fit_sdf_moves_the_fields_surface_to_the_target():
-    """``fit_sdf`` takes a grid field from its initial sphere of radius 0.5 to a ball of radius 0.7: afterwards the
-    field's SDF is near 0 on the ball's surface and well negative at the old one."""
-    from hhor.neus.visual_hull import fit_sdf, lattice_points
-
-    torch.manual_seed(0)
-    field = make_field("grid", grid_resolution=32)
-    G = 33
-    target = (np.linalg.norm(lattice_points(G), axis=1) - 0.7).reshape(G, G, G).astype(np.float32)
-    directions = torch.nn.functional.normalize(torch.randn(200, 3), dim=1)
-    before = field.sdf(0.7 * directions)[:, 0]
-    assert before.mean() > 0.15
-    stats = fit_sdf(field, target, iterations=150, batch=4096, seed=0)
-    assert stats["error"] < 0.01
-    with torch.no_grad():
-        assert field.sdf(0.7 * directions)[:, 0].abs().mean() < 0.02
-        assert (field.sdf(0.5 * directions)[:, 0] < -0.1).all()
-
-
-def test_trainer_starts_from_the_visual_hull_and_never_draws_forearm_pixels(tmp_path):
-    from hhor.neus.visual_hull import occupancy_sdf, sample_volume, visual_hull
-
-    """``init: visual_hull`` fits the SDF to the trained frames' hull before the first step (the toy ball of radius
-    0.4 lies inside the sphere of 0.5 the field starts from; its hull from five views, masks grown by a pixel,
-    reaches out to about 0.5); ``forearm: unknown`` keeps the GT forearm pixels out of every
-    ray batch, and ``background`` draws them as background."""
+def test_forearm_pixels_are_drawn_as_background_or_never(tmp_path):
+    """``forearm: unknown`` keeps the GT maps' forearm pixels out of every ray batch (what the forearm hides is
+    not known to be empty); ``background`` draws them as background."""
     scene = toy_scene()
-    directions = torch.tensor([[math.sin(a), 0.0, -math.cos(a)] for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)])
-    sphere = Trainer(scene, replace(TINY, iterations=1), "vanilla", tmp_path / "sphere")
-    with torch.no_grad():
-        assert (sphere.model.field.sdf(0.4 * directions)[:, 0] < -0.08).all()
-    hull = Trainer(scene, replace(TINY, iterations=1, init="visual_hull", hull_resolution=48), "vanilla", tmp_path / "hull")
-    hull._init_from_visual_hull()
-    ids = scene.train_ids
-    target = occupancy_sdf(visual_hull(scene.K.numpy(), scene.c2w[ids].numpy(), scene.labels[ids].numpy(), 48))
-    points = torch.cat([radius * torch.cat([directions, torch.tensor([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])])
-                        for radius in (0.35, 0.45, 0.5, 0.55)])
-    want = sample_volume(torch.from_numpy(target), points)
-    with torch.no_grad():
-        got, start = hull.model.field.sdf(points)[:, 0], sphere.model.field.sdf(points)[:, 0]
-    band = want.abs() < 0.04  # the fit's band (0.05) less a margin
-    assert band.sum() >= 10 and (start - want)[band].abs().max() > 0.05
-    assert (got - want)[band].abs().max() < 0.02
     forearm = torch.zeros(scene.labels.shape, dtype=torch.bool)
     forearm[:, :, :8] = True  # the left third of every frame
     scene = replace(scene, forearm=forearm)

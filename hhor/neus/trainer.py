@@ -54,7 +54,6 @@ from hhor.neus.pose_polish import PosePolish
 from hhor.neus.poses import PoseRefinement, se3_exp
 from hhor.neus.renderer import NeuSRenderer
 from hhor.neus.sampler import GuidedRaySampler, silhouette_band
-from hhor.neus.visual_hull import fit_sdf, occupancy_sdf, visual_hull
 from hhor.video import write_image
 from hhor.viz import image_grid
 
@@ -320,19 +319,6 @@ class Trainer:
         self.iteration += 1
         return {"polish_kept": stats["kept"], "polish_cost": stats["cost"]}
 
-    def _init_from_visual_hull(self) -> None:
-        """Before the first step: fit the SDF to the visual hull of the trained frames' masks
-        (:mod:`hhor.neus.visual_hull`), with the field as the first step sees it (coarse-to-fine at its start)."""
-        self._set_schedules()
-        ids = self.scene.train_ids
-        labels = self.scene.labels[ids].numpy()
-        if self.cfg.forearm == "unknown" and self.scene.forearm is not None:  # the forearm may hide the object: no carving
-            labels = np.where(self.scene.forearm[ids].numpy(), 1, labels)
-        occupancy = visual_hull(self.scene.K.numpy(), self.scene.c2w[ids].numpy(), labels, self.cfg.hull_resolution)
-        stats = fit_sdf(self.model.field, occupancy_sdf(occupancy), seed=self.cfg.seed)
-        print(f"NeuS {self.variant_name}: SDF fitted to the visual hull of {len(ids)} frames ({occupancy.mean():.1%} of the "
-              f"{self.cfg.hull_resolution}³ lattice; mean |error| {stats['error']:.4f} within the band)", file=sys.stderr)
-
     def _fix_gauge(self) -> None:
         """Keep the reconstruction in the cameras' frame: the images cannot see a world motion common to all pose
         corrections, nor a motion common to all the object's per-frame motions (it moves the canonical object), so
@@ -350,8 +336,6 @@ class Trainer:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.iteration == 0:
             self._resume()
-        if self.iteration == 0 and self.cfg.init == "visual_hull":
-            self._init_from_visual_hull()
         ckpt = self.out_dir / RESUME_FILE
         target = self.total_iterations if iterations is None else iterations
         start, t0, stats = self.iteration, time.perf_counter(), {}

@@ -123,8 +123,6 @@ properties:
       warmup: {type: number, minimum: 0, maximum: 1}
       cos_anneal: {type: number, minimum: 0, maximum: 1}
       variance_init: {type: number}
-      init: {enum: [sphere, visual_hull]}
-      hull_resolution: {type: integer, minimum: 2}
       forearm: {enum: [background, unknown]}
       s_end: {type: number, minimum: 0}
       s_until: {type: number, minimum: 0, maximum: 1}
