@@ -132,7 +132,7 @@ class NeusConfig:
     warmup: float = 0.05
     cos_anneal: float = 0.1
     variance_init: float = 0.3  # initial s = exp(10·v) (NeuS: 0.3, s = 20)
-    forearm: Literal["background", "unknown"] = "background"  # GT maps' forearm pixels: background, or never drawn
+    forearm: Literal["background", "unknown"] = "unknown"  # the maps' forearm pixels: never drawn, or background
     s_end: float = 600.0  # scheduled floor of s rises geometrically from exp(10·variance_init) to this; 0: off
     s_until: float = 0.5  # fraction of iterations at which the floor reaches s_end
     guided_weighting: Literal["none", "silhouette", "all"] = "silhouette"  # guided sampling: which losses get π/q ray weights

@@ -164,7 +164,9 @@ def test_make_masks_end_to_end_on_a_tiny_capture(tiny):
     make_masks(tiny / "frames", tiny / "masks", fit_path=_fit_file(tiny / "fit.npz", fit), capture_dir=tiny / "capture")
     metrics = json.loads((tiny / "masks" / "metrics.json").read_text())
     labels = load_labels(tiny / "masks")
-    assert labels.shape == (len(meta["source_indices"]), H, W) and set(np.unique(labels)) <= {0, 1, 2}
+    assert labels.shape == (len(meta["source_indices"]), H, W) and set(np.unique(labels)) <= {0, 1, 2, 3}
+    gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
+    assert (gt == 3).any() and iou(labels == 3, gt == 3) > 0.5  # the forearm apart, not background
     assert (tiny / "masks" / "overlay.jpg").is_file() and not (tiny / "masks.partial").exists()
     # 160x120 is far below the 640x480 the defaults are tuned for (bench/bench_masks.py): loose bounds.
     assert metrics["foreground"] > 0.8 and metrics["hand"] > 0.6 and metrics["object"] > 0.25, metrics
@@ -198,6 +200,9 @@ def test_groundtruth_source_copies_the_rendered_labels(tiny):
     metrics = json.loads((tiny / "masks_gt" / "metrics.json").read_text())
     observed = metrics.pop("observed")
     assert all(v == 1.0 for v in metrics.values()) and observed.pop("frames") == len(load_labels(tiny / "masks_gt"))
+    meta = json.loads((tiny / "frames" / "frames.json").read_text())
+    gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
+    assert np.array_equal(load_labels(tiny / "masks_gt"), gt)  # forearm (3) included
     assert all(v == 1.0 for v in observed.values())
     with pytest.raises(ValueError, match="needs the hand fit"):
         make_masks(tiny / "frames", tiny / "masks_x", capture_dir=tiny / "capture")

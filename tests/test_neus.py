@@ -788,8 +788,10 @@ def test_cameras_without_observed_flags_use_every_frame(tmp_path):
 
 
 def test_gt_semantic_maps_keep_the_forearm_apart(tmp_path):
-    """From a GT ``semantic.npz`` (at the frames' source indices) the forearm (label 3) is background in
-    ``Scene.labels`` and flagged in ``Scene.forearm``; PNG maps (0/1/2, estimated) have no forearm."""
+    """From a GT ``semantic.npz`` (at the frames' source indices) and from ``make_masks`` PNG maps the forearm
+    (label 3) is background in ``Scene.labels`` and flagged in ``Scene.forearm``; a label above 3 is refused."""
+    from hhor.video import write_image
+
     _write_views(tmp_path)
     gt = np.zeros((40, 8, 10), np.uint8)
     gt[:, :, :3], gt[:, :, 3:5], gt[:, :, 5:] = 3, 1, 2
@@ -801,7 +803,14 @@ def test_gt_semantic_maps_keep_the_forearm_apart(tmp_path):
     scene = load_scene(tmp_path, tmp_path / "cams", tmp_path / "semantic.npz")
     expected = np.where(gt[1::2] == 3, 0, gt[1::2])
     assert np.array_equal(scene.labels.numpy(), expected) and np.array_equal(scene.forearm.numpy(), gt[1::2] == 3)
-    assert load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels").forearm is None
+    png = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")  # labels i % 3: no forearm
+    assert not png.forearm.any() and png.labels[:, 0, 0].tolist() == [i % 3 for i in range(20)]
+    write_image(tmp_path / "labels" / "000004.png", np.full((8, 10, 3), 3, np.uint8))
+    png = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
+    assert png.forearm[4].all() and not png.forearm[5].any() and not png.labels[4].any()
+    write_image(tmp_path / "labels" / "000004.png", np.full((8, 10, 3), 4, np.uint8))
+    with pytest.raises(ValueError, match="hold label 4"):
+        load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels")
 
 
 def test_se3_exp_against_the_matrix_exponential():

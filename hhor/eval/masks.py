@@ -4,7 +4,7 @@
 
 - *foreground IoU*: the estimated foreground before the forearm cut versus GT labels {hand, object, forearm};
 - *class IoU* for hand (1), object (2) and background (0): estimated label == c versus GT label == c, where
-  the GT forearm (3) counts as background.
+  the forearm (3, in both) counts as background.
 """
 
 from __future__ import annotations
@@ -24,8 +24,9 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def mask_ious(labels: np.ndarray, foreground: np.ndarray, gt_labels: np.ndarray) -> dict[str, float]:
-    """IoUs (module docstring) of ``labels`` (N, H, W) 0/1/2 and ``foreground`` (N, H, W) bool vs GT (N, H, W) 0-3."""
+    """IoUs (module docstring) of ``labels`` (N, H, W) 0-3 and ``foreground`` (N, H, W) bool vs GT (N, H, W) 0-3."""
     gt = np.where(gt_labels == GT_FOREARM, 0, gt_labels)
+    labels = np.where(labels == GT_FOREARM, 0, labels)
     out = {"foreground": iou(foreground, gt_labels > 0)}
     out.update({name: iou(labels == c, gt == c) for name, c in CLASSES.items()})
     return out

@@ -2,7 +2,9 @@
 
 Output directory (written under a temporary name, renamed when complete)::
 
-    labels/000000.png ...  uint8 semantic map per frame: 0 background, 1 hand, 2 object (forearm = background)
+    labels/000000.png ...  uint8 semantic map per frame: 0 background, 1 hand, 2 object, 3 forearm (the foreground of
+                           the forearm region that is neither: not the object, but it can hide it, so NeuS does not
+                           take it for empty space)
     overlay.jpg            some frames with the labels blended in
     masks.json             source ("estimated" | "groundtruth"), frame count, seconds per frame
     metrics.json           synthetic captures only: IoUs against the GT (definitions in hhor.eval.masks) over all
@@ -78,7 +80,7 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
     gt_labels = load_gt_labels(capture_dir, meta["source_indices"]) if synthetic or cfg.source == "groundtruth" else None
     start = time.perf_counter()
     if cfg.source == "groundtruth":
-        labels = np.where(gt_labels == GT_FOREARM, 0, gt_labels).astype(np.uint8)
+        labels = gt_labels.astype(np.uint8)
         foreground = gt_labels > 0
     else:
         if fit_path is None:
@@ -91,7 +93,8 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
             frames, bg, fit["K"], fit["R"], fit["T"], fit["vertices"], fit["faces"], wrist_edge_vertices(model), cfg,
             fit["observed"], frames_name=str(frames_dir / "images"), bg_name=str(frames_dir / "bg.png"),
         )  # fmt: skip
-        labels, foreground = maps.labels, maps.foreground
+        labels = np.where((maps.labels == 0) & maps.foreground & maps.forearm, GT_FOREARM, maps.labels).astype(np.uint8)
+        foreground = maps.foreground
     observed = np.ones(len(frames), bool) if cfg.source == "groundtruth" else np.asarray(fit["observed"], bool)
     seconds = (time.perf_counter() - start) / len(frames)
 
@@ -103,7 +106,7 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
     pick = np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int)
     sheet = image_grid([overlay_labels(frames[i], labels[i]) for i in pick], [f"frame {meta['source_indices'][i]}" for i in pick])
     write_image(tmp / "overlay.jpg", sheet)
-    info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object"}}
+    info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object", "3": "forearm"}}
     (tmp / "masks.json").write_text(json.dumps(info, indent=1))
     if gt_labels is not None:
         scores = mask_ious(labels, foreground, gt_labels)

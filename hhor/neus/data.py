@@ -25,11 +25,11 @@ import torch
 import trimesh
 
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
+from hhor.eval.masks import GT_FOREARM as FOREARM  # the forearm's label, in the GT maps and in make_masks'
 from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image
 
-FOREARM = 3  # label of the forearm in the GT semantic maps (hhor.capture.synthesize)
 
 
 @dataclass
@@ -38,8 +38,7 @@ class Scene:
 
     Attributes:
         images: (N, H, W, 3) uint8. labels: (N, H, W) uint8, 0 bg / 1 hand / 2 object.
-        forearm: (N, H, W) bool, the pixels of the GT maps' forearm (label 3; background in ``labels``), or None
-        (estimated maps do not have it).
+        forearm: (N, H, W) bool, the maps' forearm pixels (label 3; background in ``labels``), or None.
         K: (3, 3) float32. c2w: (N, 4, 4) float32, normalised frame. scale_mat: (4, 4) float64, normalised -> world.
         train_ids, holdout_ids: frame indices; every ``holdout_every``-th frame is held out; frames with an
         interpolated camera are in neither (unless the scene was loaded with ``use_interpolated``).
@@ -88,29 +87,30 @@ def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, o
     write_cameras(out_dir, gt["K"], at_frames(gt, idx, str(capture_dir))["w2c"], points, margin)
 
 
-def load_forearm(source: str | Path, frames_meta: dict) -> np.ndarray | None:
-    """(N, H, W) bool forearm pixels (label 3) of a GT ``semantic.npz``; None for PNG label maps (0/1/2 only)."""
-    source = Path(source)
-    return load_semantic_at_frames(source, frames_meta["source_indices"]) == FOREARM if source.suffix == ".npz" else None
-
-
-def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> np.ndarray:
-    """(N, H, W) uint8 labels 0/1/2 from a GT ``semantic.npz`` or a directory of PNG label maps."""
+def load_label_maps(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (N, H, W) uint8 0 bg / 1 hand / 2 object and the forearm (N, H, W) bool, from a GT ``semantic.npz``
+    (at the frames' ``source_indices``) or a directory of ``make_masks`` PNG maps; both mark the forearm 3, which
+    is background in the labels (the forearm is not the object) and flagged apart (it can hide the object)."""
     source = Path(source)
     if source.suffix == ".npz":
-        labels = load_semantic_at_frames(source, frames_meta["source_indices"])
-        labels = np.where(labels == FOREARM, 0, labels).astype(np.uint8)  # forearm is background for the object
+        maps = load_semantic_at_frames(source, frames_meta["source_indices"])
     else:
         files = [source / f"{i:06d}.png" for i in range(n_frames)]
         missing = [str(f) for f in files if not f.is_file()]
         if missing:
             raise FileNotFoundError(f"semantic map {missing[0]} does not exist ({len(missing)} of {n_frames} missing)")
-        labels = np.stack([read_image(f)[..., 0] for f in files]).astype(np.uint8)  # read_image gives RGB
-    if labels.shape != (n_frames, *hw):
-        raise ValueError(f"semantic maps {source} have shape {labels.shape}, expected {(n_frames, *hw)}")
-    if labels.max() > 2:
-        raise ValueError(f"semantic maps {source} hold label {labels.max()}; expected 0 bg, 1 hand, 2 object")
-    return labels
+        maps = np.stack([read_image(f)[..., 0] for f in files]).astype(np.uint8)  # read_image gives RGB
+    if maps.shape != (n_frames, *hw):
+        raise ValueError(f"semantic maps {source} have shape {maps.shape}, expected {(n_frames, *hw)}")
+    if maps.max() > FOREARM:
+        raise ValueError(f"semantic maps {source} hold label {maps.max()}; expected 0 bg, 1 hand, 2 object, 3 forearm")
+    forearm = maps == FOREARM
+    return np.where(forearm, 0, maps).astype(np.uint8), forearm
+
+
+def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> np.ndarray:
+    """(N, H, W) uint8 labels 0/1/2 of :func:`load_label_maps` (the forearm as background)."""
+    return load_label_maps(source, frames_meta, n_frames, hw)[0]
 
 
 def holdout_mask(n: int, every: int) -> np.ndarray:
@@ -157,7 +157,7 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     n = len(images)
     K, w2c, observed = load_cameras(cameras_dir / "cameras.npz", n, frames_dir)
     scale_mat = np.load(cameras_dir / "cameras_sphere.npz")["scale_mat_0"]
-    labels = load_semantics(semantics, meta, n, images.shape[1:3])
+    labels, forearm = load_label_maps(semantics, meta, n, images.shape[1:3])
     c2w = np.linalg.inv(w2c)
     c2w[:, :3, 3] = (c2w[:, :3, 3] - scale_mat[:3, 3]) / scale_mat[0, 0]
     ids = np.arange(n)
@@ -166,10 +166,9 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     if not (use & ~holdout).any():
         raise ValueError(f"{cameras_dir / 'cameras.npz'}: no frame to train on ({int(observed.sum())} of {n} observed, "
                          f"every {holdout_every}th held out)")
-    forearm = load_forearm(semantics, meta)
     return Scene(torch.from_numpy(images), torch.from_numpy(labels), torch.tensor(K, dtype=torch.float32),
                  torch.tensor(c2w, dtype=torch.float32), scale_mat, ids[~holdout & use], ids[holdout & use],
-                 None if forearm is None else torch.from_numpy(forearm))
+                 torch.from_numpy(forearm))
 
 
 def pixel_rays(K: torch.Tensor, c2w: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
