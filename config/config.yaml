@@ -126,7 +126,7 @@ neus:
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
   forearm: unknown      # the maps' forearm pixels (label 3): unknown, never drawn, as the forearm can hide the object;
-                        # background, the mask loss says empty there (before 4617f1f; the object part 0.12 points higher:
+                        # background, the mask loss says empty there (the default before 78bfb29; the object part 0.12 points higher:
                         # bench/RESULTS.md, the forearm is not empty space)
   s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned; 300 about
                         # level, 1500 worse: bench/RESULTS.md, the sharpness floor)

@@ -1,4 +1,5 @@
-"""Semantic maps of a video: 0 background, 1 hand, 2 object (the forearm is background).
+"""Semantic maps of a video: 0 background, 1 hand, 2 object (the forearm is background here; the ``make_masks`` stage,
+:mod:`hhor.masks.io`, writes the foreground of the forearm region as 3).
 
 Per frame, the fitted hand mesh (cut at the wrist plane, :mod:`hhor.masks.wrist`) is rasterised into a hand
 prior, the forearm frustum into a forearm region, and the foreground is taken from the background photo

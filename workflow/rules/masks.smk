@@ -1,4 +1,4 @@
-# Semantic maps per frame (0 background, 1 hand, 2 object): background differencing, hand prior, forearm cut.
+# Semantic maps per frame (0 background, 1 hand, 2 object, 3 forearm): background differencing, hand prior, forearm cut.
 
 
 def masks_inputs(wildcards):
