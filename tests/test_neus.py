@@ -1060,7 +1060,10 @@ def test_object_rigid_deformation_model_trains_and_fills_held_out_codes(tmp_path
 
 def test_forearm_pixels_are_drawn_as_background_or_never(tmp_path):
     """``forearm: unknown`` keeps the GT maps' forearm pixels out of every ray batch (what the forearm hides is
-    not known to be empty); ``background`` draws them as background."""
+    not known to be empty); ``background`` draws them as background. Other forearm pixels are another scene to
+    resume from, even where the labels are the same."""
+    from hhor.neus.trainer import training_fingerprint
+
     scene = toy_scene()
     forearm = torch.zeros(scene.labels.shape, dtype=torch.bool)
     forearm[:, :, :8] = True  # the left third of every frame
@@ -1072,3 +1075,6 @@ def test_forearm_pixels_are_drawn_as_background_or_never(tmp_path):
         local, pix = flat // (H * W), flat % (H * W)
         on_forearm = forearm[torch.from_numpy(scene.train_ids[local]), torch.from_numpy(pix // W), torch.from_numpy(pix % W)]
         assert bool(on_forearm.any()) == drawn
+    moved = forearm.clone()
+    moved[:, :, 8] = True
+    assert training_fingerprint(TINY, scene)["scene"] != training_fingerprint(TINY, replace(scene, forearm=moved))["scene"]

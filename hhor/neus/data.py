@@ -31,7 +31,6 @@ from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image
 
 
-
 @dataclass
 class Scene:
     """Frames and cameras in the normalised frame (bounding sphere = unit sphere).

@@ -83,9 +83,10 @@ NOT_TRAINING = frozenset({"checkpoint_every", "render_scale", "mesh_resolution",
 
 def training_fingerprint(cfg: NeusConfig, scene: Scene) -> dict:
     """What a saved training was trained with: ``settings`` (the ``neus`` config without :data:`NOT_TRAINING`) and
-    ``scene``, a BLAKE2 digest of the scene's images, labels, cameras, normalisation and frame split."""
+    ``scene``, a BLAKE2 digest of the scene's images, labels, forearm pixels, cameras, normalisation and frame split."""
     digest = hashlib.blake2b(digest_size=16)
-    for array in (scene.images, scene.labels, scene.K, scene.c2w, scene.scale_mat, scene.train_ids, scene.holdout_ids):
+    forearm = () if scene.forearm is None else (scene.forearm,)
+    for array in (scene.images, scene.labels, *forearm, scene.K, scene.c2w, scene.scale_mat, scene.train_ids, scene.holdout_ids):
         array = array.numpy() if isinstance(array, torch.Tensor) else np.asarray(array)
         digest.update(str((array.dtype, array.shape)).encode())
         digest.update(np.ascontiguousarray(array).tobytes())
