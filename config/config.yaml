@@ -89,7 +89,7 @@ neus:
   grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest);
                         # 256 was no better at this budget, with 1.25 GB checkpoints (bench/RESULTS.md)
   cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
-  semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0/1/2)
+  semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0-3)
   iterations: 2000      # default profile: ours trains in 6.7-7.9 min with one thread beside another training on this 2-core
                         # CPU (grid backend; bench/RESULTS.md, the gate on a lattice); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
                         # config/profiles/long.yaml: 4000, a lower Chamfer again in twice the time ("the long profile")
@@ -126,7 +126,7 @@ neus:
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
   forearm: unknown      # the maps' forearm pixels (label 3): unknown, never drawn, as the forearm can hide the object;
-                        # background, the mask loss says empty there (the default before 78bfb29; the object part 0.12 points higher:
+                        # background, the mask loss says empty there (the default before 78bfb29; vanilla's object part 0.16 points higher over three seeds:
                         # bench/RESULTS.md, the forearm is not empty space)
   s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned; 300 about
                         # level, 1500 worse: bench/RESULTS.md, the sharpness floor)
