@@ -196,15 +196,18 @@ def test_polish_draws_pixels_in_proportion_to_the_image_gradient_plus_a_floor():
 
 
 def test_polish_never_draws_the_unknown_pixels():
-    """The pixels flagged ``unknown`` (the forearm, with ``neus.forearm: unknown``) are left out of every trained
-    frame's pool, and only they: the pool without them is the pool without the flag, less them."""
+    """Pixels left out of ``eligible`` (the forearm, with ``neus.forearm: unknown``) are left out of every trained
+    frame's pool, and only they: the pool without them is the pool of the sphere's footprint, less them."""
+    from hhor.neus.data import sphere_footprint
+
     from hhor.neus.data import toy_scene
 
     scene = toy_scene()
     H, W = scene.hw
     unknown = np.zeros((len(scene.train_ids), H, W), bool)
     unknown[:, 10:14, :] = True
-    full, masked = PosePolish(scene, 64, 2, seed=0), PosePolish(scene, 64, 2, seed=0, unknown=unknown)
+    eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw) & ~unknown
+    full, masked = PosePolish(scene, 64, 2, seed=0), PosePolish(scene, 64, 2, seed=0, eligible=eligible)
     for j in range(len(scene.train_ids)):
         flagged = np.flatnonzero(unknown[j].reshape(-1))
         assert np.intersect1d(full.pools[j], flagged).size > 0

@@ -97,17 +97,19 @@ class PosePolish:
         rays_per_frame: pixels drawn per frame and round.
         rounds: rounds the polish runs; the last writes the mean of the second half's corrections.
         seed: the pixel draws of round k come from ``default_rng((seed, k))``, so a resumed polish draws the same.
-        unknown: (N_train, H, W) bool pixels of the trained frames never drawn, or None.
+        eligible: (N_train, H, W) bool pixels of the trained frames that may be drawn at all (the training's: rays
+            that cross the bounding sphere, less the forearm with ``neus.forearm: unknown``); None: the sphere's
+            footprint.
         weight_mask: weight of the opacity residuals (the colour ones have weight 1).
         lambda_min: floor of the damping λ (relative to diag H; module doc).
     """
 
     def __init__(self, scene: Scene, rays_per_frame: int, rounds: int, seed: int, weight_mask: float = 1.0, lambda_min: float = 0.03,
-                 unknown: np.ndarray | None = None):
+                 eligible: np.ndarray | None = None):
         labels = scene.labels[scene.train_ids].numpy()
-        pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
-        if unknown is not None:  # (N_train, H, W) pixels never drawn (the forearm, with neus.forearm: unknown)
-            pool &= ~unknown
+        if eligible is None:
+            eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
+        pool = ((labels > 0) | silhouette_band(labels, BAND * min(scene.hw))) & eligible
         self.pools = [np.flatnonzero(p.reshape(-1)) for p in pool]
         self.draw_weights = [gradient_draw_weights(scene.images[int(t)].numpy(), p) for t, p in zip(scene.train_ids, self.pools)]
         self.scene, self.rays_per_frame, self.weight_mask = scene, int(rays_per_frame), float(weight_mask)

@@ -177,10 +177,8 @@ class Trainer:
         train_labels = scene.labels[scene.train_ids].numpy()
         start_end = {} if self.variant.guided_sampling else {"start": None, "end": None}
         eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
-        unknown = None  # what the forearm hides is not background: its pixels are never drawn
-        if cfg.forearm == "unknown" and scene.forearm is not None:
-            unknown = scene.forearm[scene.train_ids].numpy()
-            eligible &= ~unknown
+        if cfg.forearm == "unknown" and scene.forearm is not None:  # what the forearm hides is not background
+            eligible &= ~scene.forearm[scene.train_ids].numpy()
         pool = None
         if self.variant.guided_sampling and cfg.background_band > 0:
             pool = silhouette_band(train_labels, cfg.background_band * min(scene.hw))
@@ -192,7 +190,7 @@ class Trainer:
         self.total_iterations = cfg.iterations + self.polish_iterations
         self.pose_polish = None
         if self.polish_iterations:
-            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed, unknown=unknown)
+            self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed, eligible=eligible)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
         self.fingerprint = training_fingerprint(cfg, scene)
@@ -257,7 +255,8 @@ class Trainer:
         deformation = self.model.deformation
         if deformation is None or not deformation.gated or not self.cfg.gate_resolution:
             return
-        if self.iteration % self.cfg.gate_every == 0 or self.iteration == self.cfg.iterations:
+        at_step = not self.polishing() and self.iteration % self.cfg.gate_every == 0  # the polish's scene is frozen
+        if at_step or self.iteration == self.cfg.iterations:
             self.model.tabulate_gate()
 
     def step(self) -> dict[str, float]:
