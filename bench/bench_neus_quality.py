@@ -60,7 +60,8 @@ from hhor.neus.deformation import ObjectMotion
 from hhor.neus.poses import se3_exp, skew
 from hhor.neus.trainer import Trainer, scene_trainer
 from hhor.post.fill import fill_holes
-from hhor.post.split import OBJECT, split_object, submesh
+from hhor.labels import OBJECT
+from hhor.post.split import split_object, submesh
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -27,7 +27,8 @@ from hhor.frames import extract_frames
 from hhor.neus.data import Scene, load_scene, write_groundtruth_cameras
 from hhor.neus.mesh import extract_mesh
 from hhor.neus.trainer import Trainer
-from hhor.post.split import OBJECT, submesh
+from hhor.labels import OBJECT
+from hhor.post.split import submesh
 
 
 def downscale(scene: Scene, s: float) -> Scene:

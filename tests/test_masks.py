@@ -19,7 +19,8 @@ from hhor.masks.foreground import BackgroundModel, check_background, foreground_
 from hhor.masks.io import ground_truth_hand, load_labels, make_masks
 from hhor.masks.rasterize import rasterize_mesh
 from hhor.masks.colour import ColourModel
-from hhor.masks.semantic import BACKGROUND, HAND, OBJECT, _grabcut, make_semantic_maps
+from hhor.labels import BACKGROUND, HAND, OBJECT
+from hhor.masks.semantic import _grabcut, make_semantic_maps
 from hhor.masks.wrist import forearm_region, hand_side_faces, wrist_edge_vertices, wrist_plane
 
 from test_config import ROOT

@@ -40,10 +40,10 @@ from hhor.capture.render import Light, Part, Renderer, apply_sensor
 from hhor.capture.trajectory import hand_trajectory, slip_transforms
 from hhor.config import HandConfig, SynthesizeConfig
 from hhor.hand.model import load_hand_model
+from hhor.labels import FOREARM, HAND, OBJECT
 from hhor.video import VideoWriter, write_image
 from hhor.viz import draw_keypoints, image_grid, overlay_labels
 
-HAND, OBJECT, FOREARM = 1, 2, 3
 KEYPOINT_DEPTH_TOLERANCE = 0.02  # a keypoint is visible if the first surface on its ray is hand within 2 cm
 
 

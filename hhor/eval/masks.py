@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-GT_FOREARM = 3
-CLASSES = {"background": 0, "hand": 1, "object": 2}
+from hhor.labels import BACKGROUND, FOREARM, HAND, OBJECT
+
+CLASSES = {"background": BACKGROUND, "hand": HAND, "object": OBJECT}
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -25,8 +26,8 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def mask_ious(labels: np.ndarray, foreground: np.ndarray, gt_labels: np.ndarray) -> dict[str, float]:
     """IoUs (module docstring) of ``labels`` (N, H, W) 0-3 and ``foreground`` (N, H, W) bool vs GT (N, H, W) 0-3."""
-    gt = np.where(gt_labels == GT_FOREARM, 0, gt_labels)
-    labels = np.where(labels == GT_FOREARM, 0, labels)
+    gt = np.where(gt_labels == FOREARM, BACKGROUND, gt_labels)
+    labels = np.where(labels == FOREARM, BACKGROUND, labels)
     out = {"foreground": iou(foreground, gt_labels > 0)}
     out.update({name: iou(labels == c, gt == c) for name, c in CLASSES.items()})
     return out

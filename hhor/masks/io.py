@@ -24,7 +24,8 @@ import torch
 
 from hhor.capture.groundtruth import SEMANTIC_FILE, at_frames, has_ground_truth, load_ground_truth, load_semantic_at_frames
 from hhor.config import HandConfig, MasksConfig
-from hhor.eval.masks import GT_FOREARM, mask_ious
+from hhor.eval.masks import mask_ious
+from hhor.labels import BACKGROUND, FOREARM
 from hhor.frames import load_frames
 from hhor.hand.model import HandLayer, load_hand_model
 from hhor.masks.semantic import make_semantic_maps
@@ -93,7 +94,7 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
             frames, bg, fit["K"], fit["R"], fit["T"], fit["vertices"], fit["faces"], wrist_edge_vertices(model), cfg,
             fit["observed"], frames_name=str(frames_dir / "images"), bg_name=str(frames_dir / "bg.png"),
         )  # fmt: skip
-        labels = np.where((maps.labels == 0) & maps.foreground & maps.forearm, GT_FOREARM, maps.labels).astype(np.uint8)
+        labels = np.where((maps.labels == BACKGROUND) & maps.foreground & maps.forearm, FOREARM, maps.labels).astype(np.uint8)
         foreground = maps.foreground
     observed = np.ones(len(frames), bool) if cfg.source == "groundtruth" else np.asarray(fit["observed"], bool)
     seconds = (time.perf_counter() - start) / len(frames)

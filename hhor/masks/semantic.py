@@ -27,12 +27,12 @@ import cv2
 import numpy as np
 
 from hhor.config import MasksConfig
+from hhor.labels import HAND, OBJECT
 from hhor.masks.colour import ColourModel
 from hhor.masks.foreground import check_background, foreground_mask
 from hhor.masks.rasterize import rasterize_mesh
 from hhor.masks.wrist import forearm_region, hand_side_faces, wrist_plane
 
-BACKGROUND, HAND, OBJECT = 0, 1, 2
 _PRIOR_CLIP = 2.0
 _GRABCUT_SURE = 2.5  # |score| beyond which GrabCut keeps a pixel's label fixed
 _SURE_PX = 4  # erosion / dilation (px) of the prior that bounds the colour model's training pixels

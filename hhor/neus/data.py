@@ -25,7 +25,7 @@ import torch
 import trimesh
 
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
-from hhor.eval.masks import GT_FOREARM as FOREARM  # the forearm's label, in the GT maps and in make_masks'
+from hhor.labels import FOREARM
 from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras
 from hhor.video import read_image

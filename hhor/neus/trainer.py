@@ -45,6 +45,7 @@ import torch
 from tqdm import tqdm
 
 from hhor.config import NeusConfig
+from hhor.labels import OBJECT
 from hhor.neus import losses
 from hhor.neus.data import Scene, load_scene, pixel_rays, sphere_footprint
 from hhor.neus.deformation import ObjectMotion, make_deformation
@@ -493,7 +494,7 @@ class Trainer:
             pred = (r["rgb"] * 255).astype(np.uint8)
             if fg.any():
                 psnrs.append(psnr(torch.from_numpy(r["rgb"][fg]), torch.from_numpy(gt[fg] / 255.0)))
-            obj = gt_labels == 2
+            obj = gt_labels == OBJECT
             if obj.any():
                 psnrs_obj.append(psnr(torch.from_numpy(r["rgb"][obj]), torch.from_numpy(gt[obj] / 255.0)))
             tiles += [gt, np.where(fg[..., None], pred, 0).astype(np.uint8), (np.stack([r["opacity"]] * 3, -1) * 255).astype(np.uint8)]

@@ -17,9 +17,8 @@ import trimesh
 from hhor.config import PostConfig
 from hhor.post.meshio import transform_mesh_file
 from hhor.post.preview import views_of
+from hhor.labels import HAND, OBJECT
 from hhor.viz import LABEL_COLORS, image_grid
-
-HAND, OBJECT = 1, 2
 
 
 def face_components(mesh: trimesh.Trimesh) -> np.ndarray:
