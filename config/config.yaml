@@ -107,10 +107,11 @@ neus:
                         # the corrections on exact cameras (bench/RESULTS.md, camera step); 10 or more held back 3° corrections
   pose_start: 0.0       # fraction of iterations before which the corrections stay 0; 0.3 kept exact cameras from
                         # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (bench/RESULTS.md, camera step)
-  pose_polish: 0         # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
-                        # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish): 12 took the
-                        # 3° bench from 1.12–1.27° to 0.80–0.93° on its 4 objects in about 4 min more, and tracked cameras
-                        # 0.7° nearer the GT (orange 7.93°, David 5.66°), not the mesh (bench/RESULTS.md)
+  pose_polish: 4        # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
+                        # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish); variants with
+                        # pose refinement only. 4 took the 3° / 5 mm bench from 0.99–1.10° to 0.79–0.92° in about 75 s more
+                        # a training (2 or 6 did as well); on exact cameras `ours` ends 0.33–0.50° off instead of
+                        # 0.19–0.25° (the mesh is the frozen scene's either way); 0: off (bench/RESULTS.md, "Four polish rounds")
   pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
                          # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
   coarse_to_fine: features  # with pose corrections, what the BARF weights act on: features (the field's finer levels

@@ -125,7 +125,7 @@ class NeusConfig:
     pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (bench/RESULTS.md)
     pose_decay: float = 3.0  # decoupled decay of the se(3) corrections towards 0 (AdamW; bounds Adam's random walk)
     pose_start: float = 0.0  # fraction of iterations before which the corrections stay 0 (lr 0; Adam's moments still accumulate)
-    pose_polish: int = 0  # Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after the iterations
+    pose_polish: int = 4  # Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after the iterations
     pose_polish_rays: int = 512  # pixels per frame and polish round, drawn by image gradient (hhor.neus.pose_polish)
     coarse_to_fine: Literal["features", "gradient"] = "features"  # what the BARF weights act on (hhor.neus.encodings)
     fix_gauge: bool = True  # after every step remove the corrections' common world motion and the object's mean motion (hhor.neus.poses)

@@ -336,7 +336,8 @@ def test_class_weights_make_guided_means_match_uniform_sampling():
     assert abs(weighted - target) < 0.02 * target
 
 
-TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu")
+TINY = replace(NeusConfig(), batch_rays=64, n_samples=8, n_importance=8, up_sample_steps=1, checkpoint_every=5, render_scale=0.5, device="cpu",
+               pose_polish=0)
 
 
 def _tiny_trainer(tmp_path, variant="ours", iterations=20, **settings):

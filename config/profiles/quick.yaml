@@ -9,3 +9,5 @@ neus:
   up_sample_steps: 1
   render_scale: 0.1
   mesh_resolution: 64
+  pose_polish: 0        # the default's 4 rounds render 4 x 512 rays of each of the 22 trained frames, with 4 backward
+                        # passes a round, against the 300 x 128 rays of a quick training
