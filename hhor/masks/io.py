@@ -25,9 +25,9 @@ import torch
 from hhor.capture.groundtruth import SEMANTIC_FILE, at_frames, has_ground_truth, load_ground_truth, load_semantic_at_frames
 from hhor.config import HandConfig, MasksConfig
 from hhor.eval.masks import mask_ious
-from hhor.labels import BACKGROUND, FOREARM
 from hhor.frames import load_frames
 from hhor.hand.model import HandLayer, load_hand_model
+from hhor.labels import BACKGROUND, FOREARM
 from hhor.masks.semantic import make_semantic_maps
 from hhor.masks.wrist import wrist_edge_vertices
 from hhor.video import write_image

@@ -25,9 +25,9 @@ import torch
 import trimesh
 
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
-from hhor.labels import FOREARM
 from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras
+from hhor.labels import FOREARM
 from hhor.video import read_image
 
 
