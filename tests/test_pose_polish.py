@@ -198,9 +198,7 @@ def test_polish_draws_pixels_in_proportion_to_the_image_gradient_plus_a_floor():
 def test_polish_never_draws_the_unknown_pixels():
     """Pixels left out of ``eligible`` (the forearm, with ``neus.forearm: unknown``) are left out of every trained
     frame's pool, and only they: the pool without them is the pool of the sphere's footprint, less them."""
-    from hhor.neus.data import sphere_footprint
-
-    from hhor.neus.data import toy_scene
+    from hhor.neus.data import sphere_footprint, toy_scene
 
     scene = toy_scene()
     H, W = scene.hw
