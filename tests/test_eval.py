@@ -121,9 +121,84 @@ def test_icp_on_a_mirror_image_stays_a_rotation():
     assert res["chamfer"] > 2e-3  # a chiral shape cannot be rotated onto its mirror image
 
 
+def _tetrahedron_with_split_face(split: int) -> trimesh.Trimesh:
+    """The solid tetrahedron A=(0,0,0), B=(4,0,0), C=(0,2,0), D=(0,0,1) (no symmetry) with face ``split`` cut into three
+    triangles about its centroid, a fifth vertex: the same surface and volume, one vertex more."""
+    v = np.array([[0, 0, 0], [4, 0, 0], [0, 2, 0], [0, 0, 1.0]])
+    faces = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]  # outward
+    a, b, c = faces.pop(split)
+    faces += [[a, b, 4], [b, c, 4], [c, a, 4]]
+    mesh = trimesh.Trimesh(np.vstack((v, v[[a, b, c]].mean(0))), faces, process=False)
+    assert mesh.is_volume
+    return mesh
+
+
+def test_cd_hhor_by_hand_on_two_tetrahedra():
+    # The same tetrahedron, the prediction with its face BCD split at e1 = (B+C+D)/3, the GT with its face ABC split at
+    # e2 = (A+B+C)/3, the prediction also scaled by 2.5 and moved: after the normalisation the two are the same surface,
+    # so mesh_other's ICP converges to the identity and only the two extra vertices are off the other's vertices.
+    gt = _tetrahedron_with_split_face(0)  # faces[0] = ABC
+    pred = _tetrahedron_with_split_face(3)  # faces[3] = BCD
+    pred.vertices = pred.vertices * 2.5 + [0.4, -1.0, 0.3]
+    # By hand: the centre of mass of a solid tetrahedron is the mean of its corners, c = (1, 1/2, 1/4); the corners
+    # minus c are A' = (-1, -1/2, -1/4), B' = (3, -1/2, -1/4), C' = (-1, 3/2, -1/4), D' = (-1, -1/2, 3/4), so v.max() = 3
+    # (B'x; e1 and e2 lie inside faces and cannot exceed it). e1 - c = (1/3, 1/6, 1/12) -> e1n = (1/9, 1/18, 1/36);
+    # e2 - c = (1/3, 1/6, -1/4) -> e2n = (1/9, 1/18, -1/12). The prediction's (scaled, moved) copy normalises to the
+    # same points. Nearest vertices: the corners match each other (0); e1n's nearest GT vertex is e2n at
+    # |1/36 + 1/12|^2 = (1/9)^2 = 1/81 (A' is at (4/9)^2 + (2/9)^2 + (1/9)^2 = 21/81, D' at 24/81, B', C' farther), and
+    # e2n's nearest predicted vertex is e1n, also 1/81 (A' at 20/81). Sum 2/81, times 0.001.
+    corners = np.array([[0, 0, 0], [4, 0, 0], [0, 2, 0], [0, 0, 1.0]])
+    c = corners.mean(0)
+    vmax = (corners - c).max()
+    e1n = ((corners[1] + corners[2] + corners[3]) / 3 - c) / vmax
+    e2n = ((corners[0] + corners[1] + corners[2]) / 3 - c) / vmax
+    assert vmax == 3.0 and np.allclose(e1n, [1 / 9, 1 / 18, 1 / 36]) and np.allclose(e2n, [1 / 9, 1 / 18, -1 / 12])
+    pn, gn = np.vstack(((corners - c) / vmax, e1n)), np.vstack(((corners - c) / vmax, e2n))
+    d2 = ((pn[:, None] - gn[None]) ** 2).sum(-1)  # brute force, all pairs
+    by_hand = 0.001 * (d2.min(1).sum() + d2.min(0).sum())
+    assert by_hand == pytest.approx(0.001 * 2 / 81, rel=1e-12)
+    res = cd_hhor(pred, gt, samples=200)
+    assert res["cd_hhor"] == pytest.approx(by_hand, rel=1e-6)
+    assert not res["cd_hhor_reflection"] and res["cd_hhor_scale"] == pytest.approx(1.0, abs=1e-9)
+    assert res["cd_hhor_vertices_pred"] == res["cd_hhor_vertices_gt"] == 5
+    assert cd_hhor(gt, pred, samples=200)["cd_hhor"] == pytest.approx(by_hand, rel=1e-6)  # symmetric here
+
+
+def test_cd_hhor_of_identical_meshes_is_zero():
+    mesh = chiral_mesh()
+    mesh.apply_translation([0.01, 0.05, 0.3])
+    assert cd_hhor(mesh, mesh.copy(), samples=300)["cd_hhor"] == pytest.approx(0.0, abs=1e-12)
+    moved = trimesh.Trimesh(mesh.vertices * 1.7 + [-0.2, 0.1, 0.05], mesh.faces)  # centre of mass and v.max() undo it
+    assert cd_hhor(moved, mesh, samples=300)["cd_hhor"] == pytest.approx(0.0, abs=1e-12)
+    orange_like = trimesh.creation.icosphere(3, radius=0.04)
+    orange_like.apply_translation([0.0, 0.0, 0.3])
+    assert cd_hhor(orange_like, orange_like.copy())["cd_hhor"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_cd_hhor_is_unchanged_when_both_meshes_move_together():
+    gt = chiral_mesh()
+    pred = trimesh.Trimesh(chiral_mesh().vertices * [1.1, 0.95, 1.0], gt.faces).subdivide()  # off the GT, more vertices
+    shift = np.array([0.0, 0.30, -0.05])
+    base = cd_hhor(pred, gt, samples=300)
+    moved = cd_hhor(trimesh.Trimesh(pred.vertices + shift, pred.faces), trimesh.Trimesh(gt.vertices + shift, gt.faces),
+                    samples=300)
+    assert base["cd_hhor"] > 1e-6
+    assert moved["cd_hhor"] == pytest.approx(base["cd_hhor"], rel=1e-9)
+    assert moved["cd_hhor_scale"] == pytest.approx(base["cd_hhor_scale"], rel=1e-9)
+
+
+def test_cd_hhor_leaves_numpy_random_state_alone():
+    mesh = chiral_mesh()
+    np.random.seed(123)
+    expected = np.random.random(3)
+    np.random.seed(123)
+    cd_hhor(mesh, mesh.copy(), samples=100, seed=7)
+    assert np.array_equal(np.random.random(3), expected)
+
+
 def test_cd_hhor_depends_on_vertex_count_and_allows_reflections():
     gt = trimesh.creation.icosphere(3, radius=1.0)
-    gt.apply_translation([3.0, 3.0, 3.0])  # v.max() > 0, as for any mesh off the origin
+    gt.apply_translation([3.0, 3.0, 3.0])
     pred = trimesh.creation.icosphere(3, radius=1.0)
     pred.vertices *= [1.1, 1.0, 0.95]  # an ellipsoid
     pred.apply_translation([3.0, 3.0, 3.0])

@@ -20,12 +20,19 @@ the distance from x to the nearest point of the *surface* M, its triangles, not 
   SVD of the cross-covariance with the sign of the last singular vector fixed so ``det R = +1``: never a
   reflection; ``s = 1`` unless scale is enabled). Multi-start from the 24 proper rotations of the cube
   (:func:`cube_rotations`) about the centroids; the start with the lowest final Chamfer (on the ICP samples) wins.
-- **cd_hhor** (:func:`cd_hhor`): the original release's number, reimplemented from its description, *for comparison
-  with the paper's Table 1 only*: each mesh's vertices divided by their own ``v.max()`` (the largest coordinate of
-  any vertex, a scalar; translation-dependent), the prediction aligned to the GT by trimesh ``mesh_other``-style ICP
-  with ``scale=True`` whose Procrustes allows reflections (:func:`mesh_other_transform`), then
-  ``Σ_{v∈V_P} d(v, V_G)² + Σ_{w∈V_G} d(w, V_P)²`` summed over mesh **vertices** V (squared, summed, not averaged:
-  it grows with the vertex count).
+- **cd_hhor** (:func:`cd_hhor`): the number of the original release's ``tools/evaluate_icp_chamfer.py``
+  (dihuangdh/HHOR), its procedure step for step, *for comparison with the paper's Table 1 only*. Each mesh is first
+  rebuilt with trimesh's default processing (coincident vertices merged, as its ``trimesh.load`` does), then normalised
+  on its own, ``v ↦ u = v − m`` with ``m`` the mesh's centre of mass (trimesh ``center_mass``: the centroid of the
+  enclosed volume), then ``u ↦ u / max(u)`` with ``max(u)`` the largest coordinate of any vertex (a scalar, numpy's
+  ``v.max()``). The prediction is then aligned to the GT by trimesh's own ``registration.mesh_other(scale=True)``
+  (global numpy seed ``seed``): principal axes of inertia, 8 sign flips, ICP to the closest points of the surface of the
+  mesh with fewer vertices, a Procrustes that fits a scale and allows reflections. With A the aligned predicted vertices
+  and B the GT vertices, ``cd_hhor = 0.001 · (Σ_{a∈A} min_{b∈B} ‖a − b‖² + Σ_{b∈B} min_{a∈A} ‖a − b‖²)``: chamferdist's
+  ``ChamferDistance(bidirectional=True)`` (per direction the squared distances to the nearest *vertex* summed over the
+  points, batch of one) times 0.001, here in float64 (the release: float32 on the GPU). Squared, summed over mesh
+  vertices, not averaged: it grows with the vertex count. Identical meshes, or the same mesh moved and scaled, score 0;
+  moving both meshes together leaves it as it is.
 """
 
 from __future__ import annotations
@@ -224,64 +231,34 @@ def rotation_angle_deg(rotation: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1, 1))))
 
 
-def mesh_other_transform(mesh: trimesh.Trimesh, other: trimesh.Trimesh, samples: int = 500, scale: bool = True,
-                         icp_first: int = 10, icp_final: int = 50, seed: int = 0, search_samples: int = 50_000) -> np.ndarray:
-    """4×4 transform aligning ``mesh`` to ``other`` as trimesh ``registration.mesh_other`` does, with seeded sampling.
-
-    The smaller mesh (by vertex count) is searched (closest points on its surface); ``samples`` points are drawn on
-    the other (its vertices plus surface samples when it has fewer than ``samples/2`` vertices). Start: principal
-    axes of inertia of both (of the oriented bbox when a mesh is not a volume), tried with the 8 sign flips about the
-    searched mesh's centroid; ``icp_first`` iterations each, ``icp_final`` from the best. trimesh's Procrustes is
-    called with ``reflection=True`` (its default), so the result may be a reflection; ``scale`` fits a scale.
-    One deviation, for speed: trimesh finds the exact closest point on the searched surface (``nearest.on_surface``,
-    ~1 min per evaluation); here it is the nearest of the searched mesh's vertices plus ``search_samples`` surface
-    samples (KD-tree), which differs by at most about the sample spacing.
-    """
-    from trimesh import registration, transformations
-
-    def key_points(m: trimesh.Trimesh) -> np.ndarray:
-        if len(m.vertices) < samples / 2:
-            return np.vstack((m.vertices, trimesh.sample.sample_surface(m, samples - len(m.vertices), seed=seed)[0]))
-        return np.asarray(trimesh.sample.sample_surface(m, samples, seed=seed)[0])
-
-    def pit(m: trimesh.Trimesh) -> np.ndarray:
-        return m.principal_inertia_transform if m.is_volume else m.bounding_box_oriented.principal_inertia_transform
-
-    if len(mesh.vertices) > len(other.vertices):
-        search, points_mesh, inverse = other, mesh, False
-    else:
-        search, points_mesh, inverse = mesh, other, True
-    points = key_points(points_mesh)
-    search_points = np.vstack((search.vertices, trimesh.sample.sample_surface(search, search_samples, seed=seed + 1)[0]))
-    search_to_points = np.linalg.inv(pit(points_mesh)) @ pit(search)
-    flips = [np.diag([*d, 1.0]) for d in ([1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1], [-1, 1, -1], [1, -1, -1], [-1, -1, -1])]
-    best, best_cost = None, np.inf
-    for flip in flips:
-        init = transformations.transform_around(flip, search.centroid) @ np.linalg.inv(search_to_points)
-        matrix, _, cost = registration.icp(points, search_points, initial=init, max_iterations=icp_first, scale=scale, reflection=True)
-        if cost < best_cost:
-            best, best_cost = matrix, cost
-    matrix, _, _ = registration.icp(points, search_points, initial=best, max_iterations=icp_final, scale=scale, reflection=True)
-    return np.linalg.inv(matrix) if inverse else matrix
-
-
 def cd_hhor(pred: trimesh.Trimesh, gt: trimesh.Trimesh, samples: int = 500, seed: int = 0) -> dict:
-    """The original release's Chamfer number (module docstring), for comparison with the paper's table only.
+    """The original release's Chamfer number (formula and steps in the module docstring), for the paper's table only.
 
-    Returns ``cd_hhor`` (float), ``cd_hhor_reflection`` (whether the fitted transform has det < 0),
-    ``cd_hhor_scale`` (its scale factor, cube root of |det|) and the vertex counts it summed over.
+    ``samples``: surface samples of ``mesh_other``'s ICP (its default 500). Its sampling draws from numpy's global
+    generator, which is seeded with ``seed`` for the call and restored afterwards. Returns ``cd_hhor`` (float),
+    ``cd_hhor_reflection`` (whether the fitted transform has det < 0), ``cd_hhor_scale`` (its scale factor, cube root
+    of |det|) and the vertex counts it summed over (after merging coincident vertices).
     """
+    from trimesh.registration import mesh_other
+
     meshes = []
     for name, m in (("predicted", pred), ("ground-truth", gt)):
-        vmax = float(np.max(m.vertices))
-        if not vmax > 0:
-            raise ValueError(f"cd_hhor: the {name} mesh's largest vertex coordinate is {vmax:.3g} <= 0; "
-                             "the v.max() normalisation is undefined")
-        meshes.append(trimesh.Trimesh(m.vertices / vmax, m.faces, process=False))
+        m = trimesh.Trimesh(np.asarray(m.vertices, float), np.asarray(m.faces), process=True)  # trimesh.load's default
+        u = m.vertices - m.center_mass
+        umax = float(u.max())
+        if not (np.isfinite(u).all() and umax > 0):
+            raise ValueError(f"cd_hhor: after subtracting the {name} mesh's centre of mass its largest vertex coordinate "
+                             f"is {umax:.3g}; the v.max() normalisation is undefined")
+        meshes.append(trimesh.Trimesh(u / umax, m.faces, process=False))
     p, g = meshes
-    transform = mesh_other_transform(p, g, samples=samples, scale=True, seed=seed)
+    state = np.random.get_state()
+    try:
+        np.random.seed(seed)
+        transform, _ = mesh_other(p, g, samples=samples, scale=True)
+    finally:
+        np.random.set_state(state)
     vp = trimesh.transform_points(p.vertices, transform)
-    value = float((nearest_distances(vp, g.vertices) ** 2).sum() + (nearest_distances(g.vertices, vp) ** 2).sum())
+    value = 0.001 * float((nearest_distances(vp, g.vertices) ** 2).sum() + (nearest_distances(g.vertices, vp) ** 2).sum())
     det = float(np.linalg.det(transform[:3, :3]))
     return {"cd_hhor": value, "cd_hhor_reflection": det < 0, "cd_hhor_scale": abs(det) ** (1 / 3),
             "cd_hhor_vertices_pred": len(p.vertices), "cd_hhor_vertices_gt": len(g.vertices)}
