@@ -8,8 +8,11 @@ import torch.nn.functional as F
 
 
 def masked_l1(rgb: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``Σ_r m_r |c_r − ĉ_r|₁ / (3 Σ_r m_r)`` over rays (R, 3) with foreground mask (R, 1) (or mask × ray weight)."""
-    return ((rgb - target).abs() * mask).sum() / (3.0 * mask.sum().clamp(min=1.0))
+    """``Σ_r m_r |c_r − ĉ_r|₁ / Σ_r m_r`` over rays (R, 3) with foreground mask (R, 1) (or mask × ray weight).
+
+    NeuS's and the release's normalisation: the L1 norm sums the three channels, the mean is over the masked rays
+    only, so the paper's weights of the other terms (5.0, 0.1, 0.1, 10.0) act against colour as in the paper."""
+    return ((rgb - target).abs() * mask).sum() / mask.sum().clamp(min=1.0)
 
 
 def mask_bce(opacity: torch.Tensor, mask: torch.Tensor, ray_weight: torch.Tensor | None = None) -> torch.Tensor:
