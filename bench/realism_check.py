@@ -23,7 +23,7 @@ from hhor.video import iter_frames
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("recipes", nargs="+", help="procedural recipe names or mesh files")
+    parser.add_argument("recipes", nargs="+", help="procedural recipe names, scan:<name> (packaged scans) or mesh files")
     parser.add_argument("--out", default="data/realism")
     parser.add_argument("--hand-mesh", default="own", choices=["own", "webxr"])
     parser.add_argument("--every", type=int, default=5)
@@ -31,8 +31,8 @@ def main() -> None:
     cfg = dataclasses.replace(SynthesizeConfig(), hand_mesh=args.hand_mesh)
     rows = []
     for recipe in args.recipes:
-        source = recipe if Path(recipe).suffix else f"procedural:{recipe}"
-        out = Path(args.out) / args.hand_mesh / Path(recipe).stem.replace("model", Path(recipe).parent.name)
+        source = recipe if Path(recipe).suffix or recipe.startswith(("scan:", "procedural:")) else f"procedural:{recipe}"
+        out = Path(args.out) / args.hand_mesh / Path(recipe.split(":")[-1]).stem.replace("model", Path(recipe).parent.name)
         render_s = float("nan")  # nan: an earlier run's capture was reused
         if not (out / "video.mp4").is_file():
             t0 = time.perf_counter()

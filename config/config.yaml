@@ -4,10 +4,12 @@
 # Unknown keys are rejected (workflow/schemas/config.schema.yaml).
 
 dataset:
-  # One row per object: id, name, subset (daily|sculpture), has_gt, source. `source` is
-  # `procedural:<recipe>` or a mesh file (a synthetic capture is rendered from it into synthetic_root),
-  # or a directory holding a real capture (video.mp4|video.MOV, bg.jpg|bg.png, optional gt_mesh.*).
-  # Switch to config/objects_scans.tsv to render the real scans in ../shared/objects instead.
+  # One row per object: id, name, subset (daily|sculpture), has_gt, source. `source` is `scan:<name>`
+  # (a real scan shipped in the package, hhor/data/objects/<name>, found from any working directory),
+  # `procedural:<recipe>` or a mesh file (a synthetic capture is rendered from any of these into
+  # synthetic_root), or a directory holding a real capture (video.mp4|video.MOV, bg.jpg|bg.png, optional
+  # gt_mesh.*). The default sheet's 14 objects with GT are packaged scans (9 YCB, 5 sculptures).
+  # Switch to config/objects_scans.tsv to render its 19 real scans, read from ../shared/objects, instead.
   objects: config/objects.tsv
   synthetic_root: data/synthetic
   only: []            # run only these object ids (empty: all rows)
@@ -24,8 +26,8 @@ synthesize:
   speed: 1.0          # turning speed: 0.5 slow, 1 normal, 2 fast (paper appendix)
   slip_mm: 2.0        # hand-object slip amplitude (translation; zero mean over the clip, so gt_mesh.ply is the mean pose)
   slip_deg: 2.0       # hand-object slip amplitude (rotation)
-  hand_mesh: own      # own: render the hand model; webxr: render the shared rigged hand (../shared/hands)
-  webxr_hand_dir: ../shared/hands/webxr-generic-hand
+  hand_mesh: webxr    # webxr: render the rigged WebXR hand, which the tracker does not know; own: render the tracker's hand model
+  webxr_hand_dir: null  # null: the hand packaged in hhor/data/hands/webxr-generic-hand; or a folder holding left.glb and right.glb
   object_size: null   # rescale mesh-file objects so their longest extent is this many metres
   hand_distance_m: 0.45
   noise_sigma: 0.012

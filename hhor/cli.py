@@ -14,7 +14,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", default="config/config.yaml", help="pipeline config file (default: %(default)s)")
     sub = parser.add_subparsers(dest="command", required=True)
     syn = sub.add_parser("synthesize", help="render a synthetic capture")
-    syn.add_argument("source", help="procedural:<recipe> or a mesh file")
+    syn.add_argument("source", help="scan:<name> (a packaged real scan, e.g. scan:ycb_017_orange), procedural:<recipe> or a mesh file")
     syn.add_argument("out_dir")
     frames = sub.add_parser("extract-frames", help="video -> frames")
     frames.add_argument("capture_dir")

@@ -44,8 +44,8 @@ class SynthesizeConfig:
     speed: float = 1.0  # 0.5 slow, 1 normal, 2 fast (paper appendix)
     slip_mm: float = 2.0  # amplitude of the hand-object slip, translation
     slip_deg: float = 2.0  # amplitude of the hand-object slip, rotation
-    hand_mesh: Literal["own", "webxr"] = "own"  # webxr: render the shared rigged hand instead of the model
-    webxr_hand_dir: str = "../shared/hands/webxr-generic-hand"
+    hand_mesh: Literal["own", "webxr"] = "webxr"  # webxr: the packaged rigged WebXR hand (not the tracker's model); own: the model
+    webxr_hand_dir: str | None = None  # None: the packaged copy (hhor/data/hands/webxr-generic-hand); or a folder with left.glb / right.glb
     object_size: float | None = None  # rescale mesh-file objects so the longest extent is this (m)
     hand_distance_m: float = 0.45  # wrist distance from the camera
     noise_sigma: float = 0.012  # sensor noise std-dev (fraction of full scale)

@@ -3,7 +3,12 @@
 Columns: ``id`` (slug used in paths), ``name``, ``subset`` (daily | sculpture), ``has_gt`` (true | false),
 ``source``. A source is one of
 
-* ``procedural:<recipe>`` — a built-in object; a synthetic capture is rendered from it;
+* ``scan:<name>`` — one of the real scans shipped in the package (``hhor/data/objects/<name>/model.glb``, see
+  :mod:`hhor.data`; e.g. ``scan:ycb_017_orange``, ``scan:scan_beethoven``); a synthetic capture is rendered from
+  it. It resolves inside the installed package, so it works from any working directory. The default sheet's 14
+  objects with GT are these scans;
+* ``procedural:<recipe>`` — a built-in procedural object (:mod:`hhor.capture.recipes`); a synthetic capture is
+  rendered from it;
 * a mesh file (``.obj``, ``.ply``, ``.glb``, ``.gltf``) — a synthetic capture is rendered from that mesh;
 * a directory — a real capture (``video.mp4|MOV``, ``bg.jpg|png``, optional ``gt_mesh.*``), used as is.
 
@@ -23,6 +28,7 @@ import pandas as pd
 import yaml
 
 from hhor.config import ConfigError, stage_config
+from hhor.data import SCAN_PREFIX, scan_path
 
 COLUMNS = ("id", "name", "subset", "has_gt", "source")  # required; ``overrides`` is optional
 SUBSETS = ("daily", "sculpture")
@@ -31,7 +37,9 @@ _ID = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 
 
 def source_kind(source: str) -> str:
-    """``'procedural'``, ``'mesh'`` or ``'capture'`` for a source string (see the module docstring)."""
+    """``'scan'``, ``'procedural'``, ``'mesh'`` or ``'capture'`` for a source string (see the module docstring)."""
+    if source.startswith(SCAN_PREFIX):
+        return "scan"
     if source.startswith("procedural:"):
         return "procedural"
     if Path(source).suffix.lower() in MESH_SUFFIXES:
@@ -48,7 +56,7 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
     """Read and check an objects sheet; returns a DataFrame indexed by ``id``.
 
     Raises ValueError naming the file, the row and the problem (missing column, bad id, duplicate id,
-    unknown subset, has_gt not true/false, missing mesh file or capture directory).
+    unknown subset, has_gt not true/false, unknown packaged scan, missing mesh file or capture directory).
     """
     path = Path(path)
     if not path.is_file():
@@ -67,10 +75,15 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
             raise ValueError(f"{where}: has_gt must be true or false, got {row.has_gt!r}")
         parse_overrides(getattr(row, "overrides", ""), where)
         kind = source_kind(row.source)
+        if kind == "scan":
+            try:
+                scan_path(row.source)
+            except ValueError as err:
+                raise ValueError(f"{where}: {err}") from None
         if kind == "mesh" and not Path(row.source).is_file():
             raise ValueError(f"{where}: mesh file {row.source} does not exist")
         if kind == "capture" and not Path(row.source).is_dir():
-            raise ValueError(f"{where}: source {row.source!r} is neither procedural:<recipe>, a mesh file nor a capture directory")
+            raise ValueError(f"{where}: source {row.source!r} is neither scan:<name>, procedural:<recipe>, a mesh file nor a capture directory")
     dup = df["id"][df["id"].duplicated()].tolist()
     if dup:
         raise ValueError(f"objects sheet {path}: duplicate id(s) {', '.join(dup)}")
@@ -101,7 +114,8 @@ def parse_overrides(text: str, where: str = "overrides") -> dict[str, dict]:
     return result
 
 
-def object_section(config: dict, sheet: pd.DataFrame, obj: str, name: str) -> dict:
-    """Config section ``name`` (a plain dict) with object ``obj``'s overrides from the sheet applied."""
+def object_section(config: dict, sheet: pd.DataFrame, obj: str, name: str, overlay: dict | None = None) -> dict:
+    """Config section ``name`` (a plain dict): ``config``'s, then an ``overlay``'s (a result tree's, e.g. the
+    oracle profile), then object ``obj``'s overrides from the sheet."""
     overrides = parse_overrides(sheet.loc[obj, "overrides"], f"object {obj!r}")
-    return {**config.get(name, {}), **overrides.get(name, {})}
+    return {**config.get(name, {}), **(overlay or {}).get(name, {}), **overrides.get(name, {})}

@@ -12,15 +12,17 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from hhor.camera import project, transform_points
+import hhor
 from hhor.capture.grasp import ModelHand, _SignedDistance, make_grasp
 from hhor.capture.objects import make_object
 from hhor.capture.synthesize import synthesize_capture
 from hhor.capture.trajectory import hand_trajectory, slip_transforms
 from hhor.config import SynthesizeConfig
+from hhor.data import WEBXR_HAND_DIR
 from hhor.hand.model import HandLayer, load_hand_model
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-TINY = dataclasses.replace(SynthesizeConfig(), width=160, height=120, duration_s=0.5)
+# The own hand model: these captures' keypoints are the model's, which test_ground_truth_is_consistent checks.
+TINY = dataclasses.replace(SynthesizeConfig(), width=160, height=120, duration_s=0.5, hand_mesh="own")
 
 
 def test_trajectory_is_rigid_and_shows_every_side():
@@ -151,12 +153,42 @@ def test_capture_is_deterministic(capture, tmp_path):
     assert not np.allclose(np.load(other / "gt" / "capture.npz")["w2c"], np.load(out / "gt" / "capture.npz")["w2c"])
 
 
-@pytest.mark.skipif(not (SHARED / "hands" / "webxr-generic-hand" / "right.glb").is_file(), reason="../shared/hands is absent")
-def test_webxr_hand_capture(tmp_path):
-    cfg = dataclasses.replace(TINY, hand_mesh="webxr", webxr_hand_dir=str(SHARED / "hands" / "webxr-generic-hand"), duration_s=0.2)
-    info = synthesize_capture("procedural:orange", tmp_path / "o", cfg)
+def test_default_capture_is_a_packaged_scan_held_by_the_packaged_webxr_hand(tmp_path, monkeypatch):
+    """The defaults render the WebXR hand shipped in hhor/data (not the tracker's model) holding a packaged scan,
+    with no ../shared and from any working directory."""
+    assert SynthesizeConfig().hand_mesh == "webxr" and SynthesizeConfig().webxr_hand_dir is None
+    monkeypatch.chdir(tmp_path)
+    cfg = dataclasses.replace(SynthesizeConfig(), width=160, height=120, duration_s=0.2)
+    info = synthesize_capture("scan:ycb_017_orange", tmp_path / "o", cfg)
+    package = Path(hhor.__file__).resolve().parent
+    assert info["hand_mesh"] == "webxr" and Path(info["hand_file"]) == WEBXR_HAND_DIR / "right.glb"
+    assert Path(info["hand_file"]).resolve().is_relative_to(package / "data")
+    assert info["source"] == "scan:ycb_017_orange" and info["object"] == "ycb_017_orange" and info["textured"]
     labels = np.load(tmp_path / "o" / "gt" / "semantic.npz")["labels"]
-    assert info["hand_mesh"] == "webxr" and (labels == 1).sum() > 100 and (labels == 2).sum() > 100
+    assert (labels == 1).sum() > 100 and (labels == 2).sum() > 100
+    # The keypoints are the rendered WebXR hand's: the visible ones fall on hand pixels.
+    gt = np.load(tmp_path / "o" / "gt" / "capture.npz")
+    vis = gt["keypoints_visible"]
+    uv = np.round(gt["keypoints_2d"][vis] - 0.5).astype(int)
+    t = np.nonzero(vis)[0]
+    assert vis.sum() > 20
+    near = [np.any(labels[i, max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2] == 1) for i, (u, v) in zip(t, uv)]
+    assert np.mean(near) > 0.95
+    # ... and not the hand model's (which the stored hand_pose poses): a different hand shape.
+    layer = HandLayer(load_hand_model(None, "right"))
+    with torch.no_grad():
+        kp = layer(torch.tensor(gt["hand_pose"])[None], torch.tensor(gt["hand_betas"])[None]).keypoints[0].double().numpy()
+    model_kp = kp @ gt["hand_R"].transpose(0, 2, 1) + gt["hand_T"][:, None]
+    assert np.linalg.norm(gt["keypoints_3d"] - model_kp, axis=2).mean() > 0.003
+
+
+def test_webxr_hand_from_another_folder(tmp_path):
+    folder = tmp_path / "hand"
+    folder.mkdir()
+    (folder / "right.glb").write_bytes((WEBXR_HAND_DIR / "right.glb").read_bytes())
+    cfg = dataclasses.replace(TINY, hand_mesh="webxr", webxr_hand_dir=str(folder), duration_s=0.1)
+    info = synthesize_capture("procedural:orange", tmp_path / "o", cfg)
+    assert info["hand_file"] == str(folder / "right.glb") and info["frames"] == 3
 
 
 def test_bad_sources_are_named(tmp_path):
@@ -164,4 +196,6 @@ def test_bad_sources_are_named(tmp_path):
         synthesize_capture("procedural:nonexistent_recipe", tmp_path / "x", TINY)
     with pytest.raises(FileNotFoundError, match="webxr"):
         synthesize_capture("procedural:orange", tmp_path / "x", dataclasses.replace(TINY, hand_mesh="webxr", webxr_hand_dir=str(tmp_path)))
+    with pytest.raises(ValueError, match="no packaged scan 'nothing'"):
+        synthesize_capture("scan:nothing", tmp_path / "x", TINY)
     assert not (tmp_path / "x").exists()

@@ -2,27 +2,40 @@ from pathlib import Path
 
 import pytest
 
+import hhor
+from hhor.data import scan_path
 from hhor.dataset import is_synthetic, load_objects_sheet, object_section, parse_overrides, source_kind
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "id\tname\tsubset\thas_gt\tsource\n"
 
 
-def test_shipped_sheet_is_the_35_hod_objects():
+def test_shipped_sheet_is_35_objects_with_14_packaged_scans(tmp_path, monkeypatch):
+    """The 14 objects with GT are real scans shipped in the package (9 YCB daily objects, 5 sculptures), found
+    from any working directory; the 21 without GT are procedural."""
+    monkeypatch.chdir(tmp_path)  # away from the checkout: a scan: source does not depend on it
     sheet = load_objects_sheet(ROOT / "config" / "objects.tsv")
     assert len(sheet) == 35
     gt = sheet[sheet.has_gt]
     assert sorted(gt.name) == sorted(
-        ["Orange", "Plastic Box", "Rubber Duck", "Robot", "Cat", "AirPods", "Bottle", "Case", "Pingpong",
-         "Apollo", "David", "Giuliano", "Marseille", "Moliere"]
+        ["YCB Orange", "YCB Lemon", "YCB Peach", "YCB Pear", "YCB Tuna Fish Can", "YCB Pudding Box", "YCB Gelatin Box",
+         "YCB Tomato Soup Can", "YCB Lego Duplo", "Beethoven", "Eagle", "Horse Head", "Jenner", "Rhino"]
     )
-    assert set(gt[gt.subset == "sculpture"].name) == {"Apollo", "David", "Giuliano", "Marseille", "Moliere"}
+    assert set(gt[gt.subset == "sculpture"].index) == {"beethoven", "eagle", "horse_head", "jenner", "rhino"}
+    assert (gt[gt.subset == "daily"].index.str.startswith("ycb_")).sum() == 9
+    assert all(source_kind(s) == "scan" and is_synthetic(s) for s in gt.source)
+    package = Path(hhor.__file__).resolve().parent
+    for obj, source in gt.source.items():
+        path = scan_path(source)
+        assert path.is_file() and path.resolve().is_relative_to(package / "data" / "objects"), (obj, path)
+        assert path.parent.name.startswith("ycb_" if gt.loc[obj, "subset"] == "daily" else "scan_")
     assert (sheet[~sheet.has_gt].subset == "daily").all()
     assert "card" in sheet.index
-    assert all(source_kind(s) == "procedural" for s in sheet.source)
+    assert all(source_kind(s) == "procedural" for s in sheet[~sheet.has_gt].source)
 
 
 def test_source_kinds(tmp_path):
+    assert source_kind("scan:ycb_017_orange") == "scan" and is_synthetic("scan:ycb_017_orange")
     assert source_kind("procedural:orange") == "procedural"
     assert source_kind("../shared/objects/x/model.glb") == "mesh"
     assert source_kind(str(tmp_path)) == "capture"
@@ -36,7 +49,8 @@ def test_source_kinds(tmp_path):
         ("orange\tOrange\tfruit\ttrue\tprocedural:orange", "subset must be one of"),
         ("orange\tOrange\tdaily\tyes\tprocedural:orange", "has_gt must be true or false"),
         ("orange\tOrange\tdaily\ttrue\tmissing/model.glb", "mesh file missing/model.glb does not exist"),
-        ("orange\tOrange\tdaily\ttrue\tno/such/capture", "neither procedural"),
+        ("orange\tOrange\tdaily\ttrue\tno/such/capture", "neither scan:<name>, procedural"),
+        ("orange\tOrange\tdaily\ttrue\tscan:ycb_999_nothing", "no packaged scan 'ycb_999_nothing'.*known: .*ycb_017_orange"),
     ],
 )
 def test_bad_rows_name_file_line_and_problem(tmp_path, row, message):

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 from scipy.ndimage import map_coordinates
 
+import hhor
 from hhor.capture.objects import (
     RECIPES,
     ObjectAsset,
@@ -21,10 +22,14 @@ from hhor.capture.objects import (
     value_noise,
 )
 from hhor.capture.recipes import GT_OBJECTS, SCULPTURES
+from hhor.data import SCANS_DIR, scan_names, scan_path
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-OBJECTS = SHARED / "objects"
-needs_shared = pytest.mark.skipif(not OBJECTS.is_dir(), reason=f"shared data folder {OBJECTS} is absent")
+SHARED_OBJECTS = Path(__file__).resolve().parents[1].parent / "shared" / "objects"
+PACKAGED_SCANS = [
+    "scan_beethoven", "scan_eagle", "scan_horse_head", "scan_jenner", "scan_rhino",
+    "ycb_005_tomato_soup_can", "ycb_007_tuna_fish_can", "ycb_008_pudding_box", "ycb_009_gelatin_box", "ycb_014_lemon",
+    "ycb_015_peach", "ycb_016_pear", "ycb_017_orange", "ycb_073-a_lego_duplo",
+]  # fmt: skip
 
 
 @lru_cache(maxsize=None)
@@ -127,10 +132,9 @@ def texture_lookup(mesh: trimesh.Trimesh, faces, bary) -> np.ndarray:
     return np.stack([map_coordinates(image[..., c], [rows, cols], order=1, mode="grid-wrap") for c in range(3)], 1)
 
 
-@needs_shared
 def test_glb_scan_loads_with_its_texture():
-    path = OBJECTS / "ycb_017_orange" / "model.glb"
-    asset = make_object(str(path))
+    path = scan_path("scan:ycb_017_orange")
+    asset = make_object("scan:ycb_017_orange")
     meta = json.loads((path.parent / "meta.json").read_text())
     assert asset.name == "ycb_017_orange" and asset.textured
     np.testing.assert_allclose(asset.mesh.extents, meta["extents_m"], atol=1e-3)
@@ -148,16 +152,50 @@ def test_glb_scan_loads_with_its_texture():
     assert np.median(diff) <= 3
 
 
-@needs_shared
 def test_untextured_sculpture_scan_and_size():
-    path = OBJECTS / "scan_beethoven" / "model.glb"
-    asset = make_object(str(path))
+    path = scan_path("scan:scan_beethoven")
+    asset = make_object(str(path))  # the file itself, by its path, loads like the scan: source
     assert not asset.textured and asset.name == "scan_beethoven"
     colours = object_vertex_colors(asset)
     assert colours.min() > 200 and colours.std(axis=0).max() < 2
     small = make_object(str(path), size=0.05)
     np.testing.assert_allclose(small.mesh.extents.max(), 0.05, rtol=1e-9)
     np.testing.assert_array_equal(object_vertex_colors(small), colours)
+
+
+def test_packaged_scans_load_from_the_package_from_any_directory(tmp_path, monkeypatch):
+    """``scan:<name>`` resolves inside the installed package (no ../shared, whatever the working directory)."""
+    monkeypatch.chdir(tmp_path)
+    package = Path(hhor.__file__).resolve().parent
+    assert scan_names() == PACKAGED_SCANS
+    licence = (SCANS_DIR / "LICENSE.md").read_text()
+    assert "CC BY 4.0" in licence and "Calli" in licence and "Three D Scans" in licence
+    total = 0
+    for name in PACKAGED_SCANS:
+        path = scan_path(f"scan:{name}")
+        assert path.resolve().is_relative_to(package / "data" / "objects") and path.parent.name == name
+        meta = json.loads((path.parent / "meta.json").read_text())
+        assert meta["name"] == name and ("CC BY 4.0" if name.startswith("ycb_") else "without copyright") in meta["license"]
+        total += path.stat().st_size
+        asset = make_object(f"scan:{name}")
+        assert asset.name == name and asset.textured == name.startswith("ycb_")
+        np.testing.assert_allclose(asset.mesh.extents, meta["extents_m"], atol=1e-3)
+        assert len(asset.mesh.faces) == meta["faces"]
+        assert 0.02 < asset.mesh.extents.max() < 0.15  # hand-sized
+    assert total < 11e6  # about 10 MB in the package
+
+
+@pytest.mark.skipif(not SHARED_OBJECTS.is_dir(), reason="../shared is absent (only the provenance check needs it)")
+def test_packaged_scans_are_the_shared_ones():
+    for name in PACKAGED_SCANS:
+        for file in ("model.glb", "meta.json"):
+            assert (SCANS_DIR / name / file).read_bytes() == (SHARED_OBJECTS / name / file).read_bytes(), (name, file)
+
+
+def test_unknown_scan_names_the_known_ones():
+    for source in ("scan:ycb_999_nothing", "scan:", "scan:../objects", "scan:ycb_017_orange/model.glb"):
+        with pytest.raises(ValueError, match=r"no packaged scan .*known: .*ycb_017_orange"):
+            make_object(source)
 
 
 def test_vertex_coloured_ply_round_trips(tmp_path):

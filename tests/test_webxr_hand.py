@@ -10,15 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from hhor.capture.webxr_hand import JOINT_NAMES, MEDIAPIPE_FROM_WEBXR, RiggedHand, read_glb
+import hhor
+from hhor.capture.webxr_hand import JOINT_NAMES, MEDIAPIPE_FROM_WEBXR, RiggedHand, default_hand_path, read_glb
+from hhor.data import WEBXR_HAND_DIR
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-HAND_DIR = SHARED / "hands" / "webxr-generic-hand"
-
-needs_shared = pytest.mark.skipif(
-    not (HAND_DIR / "right.glb").is_file() or not (HAND_DIR / "left.glb").is_file(),
-    reason=f"shared hand meshes not found at {HAND_DIR} (the read-only ../shared folder beside the project root)",
-)
+HAND_DIR = WEBXR_HAND_DIR  # the copy packaged in hhor/data: no ../shared needed
+SHARED_HAND_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "hands" / "webxr-generic-hand"
 
 INDEX_JOINTS = [JOINT_NAMES.index(f"index-finger-{p}") for p in ("phalanx-proximal", "phalanx-intermediate", "phalanx-distal")]
 TIPS = [4, 8, 12, 16, 20]
@@ -26,8 +23,6 @@ TIPS = [4, 8, 12, 16, 20]
 
 @pytest.fixture(scope="module")
 def hands() -> dict[str, RiggedHand]:
-    if not (HAND_DIR / "right.glb").is_file() or not (HAND_DIR / "left.glb").is_file():
-        pytest.skip(f"shared hand meshes not found at {HAND_DIR}")
     return {s: RiggedHand.load(HAND_DIR / f"{s}.glb", s) for s in ("left", "right")}
 
 
@@ -48,7 +43,24 @@ def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-@needs_shared
+def test_hand_is_packaged_with_its_licence():
+    """The hand ships inside the package (no ../shared), with its MIT licence, and is the default path."""
+    package = Path(hhor.__file__).resolve().parent
+    for side in ("left", "right"):
+        path = default_hand_path(side)
+        assert path == HAND_DIR / f"{side}.glb" and path.is_file()
+        assert path.resolve().is_relative_to(package / "data")
+    assert default_hand_path("left", "/elsewhere") == Path("/elsewhere/left.glb")
+    licence = (HAND_DIR / "LICENSE.md").read_text()
+    assert "MIT License" in licence and "Amazon" in licence
+
+
+@pytest.mark.skipif(not SHARED_HAND_DIR.is_dir(), reason="../shared is absent (only the provenance check needs it)")
+def test_packaged_hand_is_the_shared_one():
+    for name in ("left.glb", "right.glb", "LICENSE.md"):
+        assert (HAND_DIR / name).read_bytes() == (SHARED_HAND_DIR / name).read_bytes(), name
+
+
 def test_load_both_sides(hands):
     for side, h in hands.items():
         assert h.side == side
@@ -70,7 +82,6 @@ def test_load_both_sides(hands):
     assert RiggedHand.load(HAND_DIR / "left.glb").side == "left"
 
 
-@needs_shared
 def test_zero_flexion_reproduces_rest_mesh(hands):
     for side, h in hands.items():
         pos, _ = _raw(side)
@@ -84,7 +95,6 @@ def test_zero_flexion_reproduces_rest_mesh(hands):
         np.testing.assert_allclose(h.pose_normals(np.zeros((5, 3))), h.rest_normals, atol=1e-5)
 
 
-@needs_shared
 def test_rest_keypoints_lie_on_joints(hands):
     import trimesh
 
@@ -108,7 +118,6 @@ def test_rest_keypoints_lie_on_joints(hands):
         assert (d_tip < 0.012).all()
 
 
-@needs_shared
 def test_canonical_frame(hands):
     for side, h in hands.items():
         kp = h.rest_keypoints
@@ -126,7 +135,6 @@ def test_canonical_frame(hands):
         assert kp_f[4, 2] > kp[4, 2] and s * kp_f[4, 0] < s * kp[4, 0] - 0.02
 
 
-@needs_shared
 def test_palm_side_independent_of_cross_product(hands):
     """The palm is on +z by evidence that does not use the frame's own cross product."""
     for h in hands.values():
@@ -146,7 +154,6 @@ def test_palm_side_independent_of_cross_product(hands):
         assert np.mean(kp[[8, 12, 16, 20], 2] - kp[[5, 9, 13, 17], 2]) > 0
 
 
-@needs_shared
 def test_left_mirrors_right(hands):
     """The files are mirror images as shapes (not vertex for vertex): compare point sets and joints."""
     L, R = hands["left"], hands["right"]
@@ -165,7 +172,6 @@ def test_left_mirrors_right(hands):
         assert dl[k] == pytest.approx(dr[k], abs=2e-3)
 
 
-@needs_shared
 def test_index_flexion_moves_only_index_vertices(hands):
     for h in hands.values():
         flex = np.zeros((5, 3))
@@ -185,7 +191,6 @@ def test_index_flexion_moves_only_index_vertices(hands):
         )
 
 
-@needs_shared
 def test_spread(hands):
     for side, h in hands.items():
         s = 1.0 if side == "right" else -1.0
@@ -198,7 +203,6 @@ def test_spread(hands):
         np.testing.assert_allclose(k1[:, 2], k0[:, 2], atol=1e-9)  # rotation about the palm normal stays in-plane
 
 
-@needs_shared
 def test_bad_inputs(hands, tmp_path):
     h = hands["right"]
     with pytest.raises(ValueError, match="flexion"):

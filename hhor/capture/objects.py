@@ -2,9 +2,11 @@
 
 An :class:`ObjectAsset` is a mesh in metres, in the object's own frame (origin at the centre of the
 axis-aligned bounding box, z up for the procedural recipes), plus an albedo function that gives the
-sRGB colour of any surface point. ``make_object("procedural:orange")`` builds one of the 35
-:data:`RECIPES` (see :mod:`hhor.capture.recipes`); ``make_object("scan.glb")`` loads a file (textured
-via UVs, vertex-coloured or plain).
+sRGB colour of any surface point. ``make_object("scan:ycb_017_orange")`` loads one of the real scans shipped
+in the package (``hhor/data/objects/<name>/model.glb``, see :mod:`hhor.data`; found from any working
+directory); ``make_object("procedural:orange")`` builds one of the 35 :data:`RECIPES` (see
+:mod:`hhor.capture.recipes`); ``make_object("scan.glb")`` loads a file (textured via UVs, vertex-coloured or
+plain).
 
 This module also holds the helpers the recipes share: value noise, signed-distance primitives and
 smooth unions, a marching-cubes mesher and a lathe (surface of revolution).
@@ -23,6 +25,7 @@ import trimesh
 from scipy.ndimage import map_coordinates, zoom
 
 from hhor.capture.noise import fbm, hash01, value_noise  # noqa: F401  (re-exported for the recipes)
+from hhor.data import SCAN_PREFIX, scan_path
 from skimage.measure import marching_cubes
 
 AlbedoFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -55,7 +58,7 @@ def __getattr__(name: str):
 
 
 def make_object(source: str | os.PathLike, seed: int = 0, size: float | None = None) -> ObjectAsset:
-    """Build ``procedural:<recipe>`` or load a mesh file (OBJ/PLY/GLB/GLTF/...).
+    """Load a packaged scan ``scan:<name>``, build ``procedural:<recipe>`` or load a mesh file (OBJ/PLY/GLB/GLTF/...).
 
     ``size`` rescales so the longest bounding-box extent is ``size`` metres; otherwise files are taken
     as metres. Raises FileNotFoundError / ValueError naming the source and the problem.
@@ -68,6 +71,8 @@ def make_object(source: str | os.PathLike, seed: int = 0, size: float | None = N
         if recipe not in RECIPES:
             raise ValueError(f"{source}: unknown procedural recipe {recipe!r}; known: {', '.join(sorted(RECIPES))}")
         asset = RECIPES[recipe](seed)
+    elif source.startswith(SCAN_PREFIX):
+        asset = _load_file(scan_path(source))
     else:
         asset = _load_file(Path(source))
     if size is not None:

@@ -13,9 +13,14 @@ Output directory (``data/synthetic/<id>/``), laid out like a real capture plus `
     gt/contact_sheet.jpg frames with keypoints and semantic overlays
     gt/info.json         what was rendered, with which settings, and how long it took
 
-With ``hand_mesh: webxr`` the shared rigged hand is rendered in the same grasp (same flexion table); the 2D/3D
-keypoints are then that hand's, while ``hand_pose`` is the hand model's pose for the same flexion table, so a
-tracker that fits the model meets a hand shape it does not know.
+With ``hand_mesh: webxr`` (the default) the rigged WebXR hand is rendered in the same grasp (same flexion table):
+the copy packaged in ``hhor/data/hands/webxr-generic-hand`` (:data:`hhor.data.WEBXR_HAND_DIR`) when
+``webxr_hand_dir`` is None, else ``<webxr_hand_dir>/<side>.glb``. The 2D/3D keypoints are then that hand's, while
+``hand_pose`` is the hand model's pose for the same flexion table, so a tracker that fits the model meets a hand
+shape it does not know. ``hand_mesh: own`` renders the hand model itself (the keypoints are then the model's).
+
+Objects: ``scan:<name>`` (a real scan packaged in ``hhor/data/objects``), ``procedural:<recipe>`` or a mesh file
+(see :func:`hhor.capture.objects.make_object`).
 
 Files are written into a hidden sibling directory and moved into place only when all are complete.
 """
@@ -39,6 +44,7 @@ from hhor.capture.objects import make_object, object_vertex_colors
 from hhor.capture.render import Light, Part, Renderer, apply_sensor
 from hhor.capture.trajectory import hand_trajectory, slip_transforms
 from hhor.config import HandConfig, SynthesizeConfig
+from hhor.data import WEBXR_HAND_DIR
 from hhor.hand.model import load_hand_model
 from hhor.labels import FOREARM, HAND, OBJECT
 from hhor.video import VideoWriter, write_image
@@ -52,9 +58,11 @@ def _hand(cfg: SynthesizeConfig, hand_cfg: HandConfig, model_hand: ModelHand) ->
         return model_hand
     from hhor.capture.webxr_hand import RiggedHand
 
-    path = Path(cfg.webxr_hand_dir) / f"{hand_cfg.side}.glb"
+    folder = WEBXR_HAND_DIR if cfg.webxr_hand_dir is None else Path(cfg.webxr_hand_dir)
+    path = folder / f"{hand_cfg.side}.glb"
     if not path.is_file():
-        raise FileNotFoundError(f"synthesize.hand_mesh is 'webxr' but {path} does not exist (see synthesize.webxr_hand_dir)")
+        where = "the packaged hand is missing: reinstall hhor" if cfg.webxr_hand_dir is None else "see synthesize.webxr_hand_dir"
+        raise FileNotFoundError(f"synthesize.hand_mesh is 'webxr' but {path} does not exist ({where})")
     return RiggedHand.load(path, hand_cfg.side)
 
 
@@ -67,7 +75,7 @@ def _keypoint_visibility(renderer: Renderer, poses: list[np.ndarray], kp_cam: np
 
 
 def synthesize_capture(source: str, out_dir: str | Path, cfg: SynthesizeConfig = SynthesizeConfig(), hand_cfg: HandConfig = HandConfig()) -> dict:
-    """Render the capture of object ``source`` (``procedural:<recipe>`` or a mesh file) into ``out_dir``.
+    """Render the capture of object ``source`` (``scan:<name>``, ``procedural:<recipe>`` or a mesh file) into ``out_dir``.
 
     Deterministic for ``cfg.seed``. Returns the ``gt/info.json`` contents.
     """
@@ -135,7 +143,7 @@ def synthesize_capture(source: str, out_dir: str | Path, cfg: SynthesizeConfig =
     )
     info = {
         "source": source, "object": asset.name, "textured": asset.textured, "side": hand_cfg.side,
-        "hand_mesh": cfg.hand_mesh, "frames": n, "fps": cfg.fps, "width": cfg.width, "height": cfg.height,
+        "hand_mesh": cfg.hand_mesh, "hand_file": str(hand.path) if cfg.hand_mesh == "webxr" else None, "frames": n, "fps": cfg.fps, "width": cfg.width, "height": cfg.height,
         "speed": cfg.speed, "slip_mm": cfg.slip_mm, "slip_deg": cfg.slip_deg, "seed": cfg.seed,
         "object_extents_m": [round(float(e), 4) for e in asset.mesh.extents],
         "keypoint_visible_fraction": round(float(kp_visible.mean()), 3),

@@ -1,8 +1,9 @@
-"""Pose the real rigged WebXR "generic hand" mesh (``shared/hands/webxr-generic-hand/{left,right}.glb``).
+"""Pose the real rigged WebXR "generic hand" mesh (``hhor/data/hands/webxr-generic-hand/{left,right}.glb``).
 
 The hand tracker is fitted with its own parametric model; to test it on a hand that is *not* its own model we
 render videos of this independent, artist-made skinned hand (MIT, (c) 2019 Amazon, see ``LICENSE.md`` beside the
-files).  This module holds
+files).  The two files are shipped in the package (:data:`hhor.data.WEBXR_HAND_DIR`, copied unchanged from the
+project's shared material ``shared/hands/webxr-generic-hand``), so no ``../shared`` is needed.  This module holds
 
 * a minimal GLB (binary glTF 2.0) reader -- header, JSON and BIN chunks, accessors/bufferViews (byteStride,
   componentType, normalized, matrix column padding), node TRS/matrix and hierarchy, skins -- enough for these two
@@ -75,6 +76,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from hhor.data import WEBXR_HAND_DIR
 
 __all__ = [
     "FINGERS",
@@ -317,16 +320,11 @@ _SPREAD_JOINTS = np.array([1, 6, 11, 16, 21])
 # +1: positive spread moves the finger toward the thumb side (radial); -1: toward the little-finger side
 _SPREAD_SIGN = np.array([1.0, 1.0, 1.0, -1.0, -1.0])
 
-_SHARED_REL = Path("hands") / "webxr-generic-hand"
-
-
-def default_hand_path(side: str, shared: str | Path | None = None) -> Path:
-    """``<shared>/hands/webxr-generic-hand/<side>.glb``; ``shared`` defaults to the folder ``shared`` beside the
-    project root (``/work/shared`` for a checkout at ``/work/main``)."""
+def default_hand_path(side: str, directory: str | Path | None = None) -> Path:
+    """``<directory>/<side>.glb``; ``directory`` None is the packaged copy (:data:`hhor.data.WEBXR_HAND_DIR`,
+    ``hhor/data/hands/webxr-generic-hand``)."""
     side = _check_side(side)
-    if shared is None:
-        shared = Path(__file__).resolve().parents[3] / "shared"
-    return Path(shared) / _SHARED_REL / f"{side}.glb"
+    return Path(WEBXR_HAND_DIR if directory is None else directory) / f"{side}.glb"
 
 
 def _check_side(side: str) -> str:

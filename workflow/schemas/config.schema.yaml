@@ -29,8 +29,8 @@ properties:
       speed: {type: number, exclusiveMinimum: 0}
       slip_mm: {type: number, minimum: 0}
       slip_deg: {type: number, minimum: 0}
-      hand_mesh: {enum: [own, webxr]}
-      webxr_hand_dir: {type: string}
+      hand_mesh: {enum: [own, webxr], default: webxr}
+      webxr_hand_dir: {type: ["string", "null"], default: null, description: "null: the hand packaged in hhor/data"}
       object_size: {type: ["number", "null"], exclusiveMinimum: 0}
       hand_distance_m: {type: number, exclusiveMinimum: 0.1}
       noise_sigma: {type: number, minimum: 0}
