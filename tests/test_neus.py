@@ -761,18 +761,22 @@ def _write_views(root, n=20, observed=None):
 
 
 def test_frames_with_interpolated_cameras_are_left_out(tmp_path):
+    """Frames with an interpolated camera are neither trained on nor held out; with the regular held-out frames
+    (5, 15) among them, the middle observed frame (10) is held out instead (tests/test_neus_outputs.py)."""
     observed = np.ones(20, bool)
     observed[[2, 5, 15, 16]] = False  # 5 and 15 would be held out (i % 10 == 5)
     w2c = _write_views(tmp_path, observed=observed)
     scene = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels", holdout_every=10)
-    assert scene.holdout_ids.tolist() == [] and 2 not in scene.train_ids and 16 not in scene.train_ids
-    assert len(scene.train_ids) == 16 and scene.observed.tolist() == observed.tolist()
+    assert scene.holdout_ids.tolist() == [10] and 2 not in scene.train_ids and 16 not in scene.train_ids
+    assert len(scene.train_ids) == 15 and scene.observed.tolist() == observed.tolist()
     everything = load_scene(tmp_path, tmp_path / "cams", tmp_path / "labels", holdout_every=10, use_interpolated=True)
     assert everything.holdout_ids.tolist() == [5, 15] and len(everything.train_ids) == 18
     K, views, labels = load_training_views(tmp_path, tmp_path / "cams" / "cameras.npz", tmp_path / "labels", 10)
-    kept = [i for i in range(20) if observed[i] and i % 10 != 5]
+    kept = [i for i in range(20) if observed[i] and i != 10]
     np.testing.assert_allclose(views, w2c[kept])
     assert labels[:, 0, 0].tolist() == [i % 3 for i in kept]
+    _, views, _ = load_training_views(tmp_path, tmp_path / "cams" / "cameras.npz", tmp_path / "labels", 10, use_interpolated=True)
+    np.testing.assert_allclose(views, w2c[[i for i in range(20) if observed[i]]])  # as trained: 5 and 15 held out
 
 
 def test_cameras_without_observed_flags_use_every_frame(tmp_path):

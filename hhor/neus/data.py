@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -112,10 +113,25 @@ def load_semantics(source: str | Path, frames_meta: dict, n_frames: int, hw: tup
     return load_label_maps(source, frames_meta, n_frames, hw)[0]
 
 
-def holdout_mask(n: int, every: int) -> np.ndarray:
-    """(n,) bool: the frames held out for evaluation, one in ``every`` (the middle one of each group; none if 0)."""
+def regular_holdout(n: int, every: int) -> np.ndarray:
+    """(n,) bool: one frame in ``every``, the middle one of each group (``i % every == every // 2``; none if 0)."""
     ids = np.arange(n)
     return ids % every == every // 2 if every > 0 else np.zeros(n, bool)
+
+
+def holdout_mask(n: int, every: int, observed: np.ndarray | None = None) -> np.ndarray:
+    """(n,) bool: the frames held out for evaluation among the ``observed`` ones (n,) bool (default: all).
+
+    The :func:`regular_holdout` frames that are observed; if that is none of them (a short capture, or the regular
+    frames' cameras were not tracked) and at least 2 frames are observed, the middle one of the observed frames
+    (``observed_ids[len // 2]``), so that the held-out renders always have a frame. Fewer than 2 observed: none.
+    """
+    observed = np.ones(n, bool) if observed is None else np.asarray(observed, bool)
+    held = regular_holdout(n, every) & observed
+    ids = np.flatnonzero(observed)
+    if not held.any() and len(ids) >= 2:
+        held[ids[len(ids) // 2]] = True
+    return held
 
 
 def load_cameras(path: str | Path, n_frames: int, frames_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -133,14 +149,15 @@ def load_cameras(path: str | Path, n_frames: int, frames_dir: str | Path) -> tup
 
 
 def load_training_views(frames_dir: str | Path, cameras: str | Path, semantics: str | Path,
-                        holdout_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        holdout_every: int = 10, use_interpolated: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The training frames' semantic maps with their cameras (e.g. a trained variant's refined ``cameras.npz``):
-    K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out and not observed frames left out."""
+    K (3, 3), w2c (N, 4, 4) in metres, labels (N, H, W) uint8; held-out (as :func:`load_scene` with
+    ``use_interpolated`` holds them out) and not observed frames left out."""
     meta = json.loads((Path(frames_dir) / "frames.json").read_text())
     n = len(meta["source_indices"])
     K, w2c, observed = load_cameras(cameras, n, frames_dir)
     labels = load_semantics(semantics, meta, n, (int(meta["height"]), int(meta["width"])))
-    train = ~holdout_mask(n, holdout_every) & observed
+    train = ~holdout_mask(n, holdout_every, observed | use_interpolated) & observed
     return K, w2c[train], labels[train]
 
 
@@ -160,8 +177,15 @@ def load_scene(frames_dir: str | Path, cameras_dir: str | Path, semantics: str |
     c2w = np.linalg.inv(w2c)
     c2w[:, :3, 3] = (c2w[:, :3, 3] - scale_mat[:3, 3]) / scale_mat[0, 0]
     ids = np.arange(n)
-    holdout = holdout_mask(n, holdout_every)
     use = observed | use_interpolated
+    if use.sum() < 2:
+        raise ValueError(f"{cameras_dir / 'cameras.npz'}: only {int(use.sum())} of {n} frames has an observed camera; NeuS needs "
+                         f"at least 2 (frames to train on and one held out for the held-out renders)")
+    holdout = holdout_mask(n, holdout_every, use)
+    if not (regular_holdout(n, holdout_every) & use).any():
+        print(f"NeuS: none of the frames held out by neus.holdout_every {holdout_every} has an observed camera in "
+              f"{cameras_dir / 'cameras.npz'} ({int(use.sum())} of {n} frames observed): holding out frame "
+              f"{int(np.flatnonzero(holdout)[0])}, the middle one of the observed frames", file=sys.stderr)
     if not (use & ~holdout).any():
         raise ValueError(f"{cameras_dir / 'cameras.npz'}: no frame to train on ({int(observed.sum())} of {n} observed, "
                          f"every {holdout_every}th held out)")
