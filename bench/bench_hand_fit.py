@@ -25,9 +25,10 @@ import numpy as np
 from hhor.capture.groundtruth import at_frames, load_ground_truth
 from hhor.config import FitConfig, KeypointsConfig, MasksConfig
 from hhor.eval.geometry import kabsch_umeyama
-from hhor.eval.hand import camera_centres
+from hhor.eval.hand import camera_centres, score_fit
 from hhor.frames import extract_frames, load_frames
-from hhor.hand.fit import fit_hand, fit_intrinsics, fit_sequence, groundtruth_scores, refine_fit, with_cameras
+from hhor.hand.export import write_fit
+from hhor.hand.fit import fit_hand, fit_intrinsics, fit_sequence, refine_fit, with_cameras
 from hhor.hand.keypoints import Keypoints, detect_keypoints, groundtruth_keypoints
 from hhor.hand.model import load_hand_model
 
@@ -42,8 +43,13 @@ def run(capture: Path, work: Path, cfg: FitConfig, tag: str = "hand") -> dict:
         start = time.perf_counter()
         detect_keypoints(frames, work / "hand", KeypointsConfig(min_detected_fraction=0.0), "right")
         detect_s = time.perf_counter() - start
-    metrics = fit_hand(kp_path, frames, work / tag, cfg, capture_dir=capture, min_detected_fraction=0.0)
-    return {**metrics, "detect_seconds": detect_s}
+    metrics = fit_hand(kp_path, frames, work / tag, cfg, min_detected_fraction=0.0)
+    return {**metrics, **scores(capture, work / tag / "fit.npz", frames), "detect_seconds": detect_s}
+
+
+def scores(capture: Path, fit_path: Path, frames: Path) -> dict:
+    """The scoring rule's figures of a fit.npz against the capture's ground truth (hhor.eval.hand.score_fit)."""
+    return score_fit(fit_path, frames, capture / "gt" / "capture.npz", capture / "gt_mesh.ply")
 
 
 def run_groundtruth(capture: Path, work: Path, noise_px: float) -> dict:
@@ -58,7 +64,8 @@ def run_groundtruth(capture: Path, work: Path, noise_px: float) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     Keypoints(np.where(seen[:, None, None], kp.keypoints, np.nan), kp.confidence * seen[:, None], seen, "groundtruth",
               kp.side, kp.width, kp.height).save(out / "keypoints.npz")
-    return fit_hand(out / "keypoints.npz", work / "frames", out, FitConfig(), capture_dir=capture, min_detected_fraction=0.0)
+    metrics = fit_hand(out / "keypoints.npz", work / "frames", out, FitConfig(), min_detected_fraction=0.0)
+    return {**metrics, **scores(capture, out / "fit.npz", work / "frames")}
 
 
 def run_from_truth(capture: Path, work: Path, cfg: FitConfig = FitConfig()) -> dict:
@@ -75,8 +82,8 @@ def run_from_truth(capture: Path, work: Path, cfg: FitConfig = FitConfig()) -> d
     R_gt, T_gt = w2c_gt[:, :3, :3], w2c_gt[:, :3, 3]
     start = with_cameras(fit, R_gt @ A, (np.einsum("nij,j->ni", R_gt, b) + T_gt) / s, kp)
     refined, _ = refine_fit(start, kp, frames, bg, cfg, MasksConfig())
-    scores = groundtruth_scores(refined, capture, meta["source_indices"], float(meta.get("scale", 1.0)))
-    return {**scores, "detection_rate": kp.detection_rate, "reprojection_error_px_median": float(np.nanmedian(refined.reprojection_error)),
+    write_fit(work / "hand_from_truth", refined, frames)
+    return {**scores(capture, work / "hand_from_truth" / "fit.npz", work / "frames"), "detection_rate": kp.detection_rate, "reprojection_error_px_median": float(np.nanmedian(refined.reprojection_error)),
             "fit_seconds": refined.seconds}  # keypoint fit + adjustment, as fit_hand's
 
 

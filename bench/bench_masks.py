@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hhor.frames import extract_frames
+from hhor.eval.masks import score_masks
 from hhor.masks.io import ground_truth_hand, make_masks
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -41,8 +42,8 @@ with tempfile.TemporaryDirectory() as tmp:
         if args.tracked is not None:
             priors["tracked"] = args.tracked / obj / "hand" / "fit.npz"
         for prior, fit_path in priors.items():
-            info = make_masks(work / "frames", work / prior, fit_path=fit_path, capture_dir=args.root / obj)
-            m = json.loads((work / prior / "metrics.json").read_text())
+            info = make_masks(work / "frames", work / prior, fit_path=fit_path)
+            m = score_masks(work / prior, work / "frames", args.root / obj / "gt" / "semantic.npz", fit_path)
             m = m["observed"] if prior == "tracked" else m
             rows.setdefault(prior, []).append([m["foreground"], m["hand"], m["object"], info["seconds_per_frame"]])
             print(f"{obj:28s} {prior:>10s} {m['foreground']:7.3f} {m['hand']:6.3f} {m['object']:7.3f} {info['seconds_per_frame']:8.2f}", flush=True)

@@ -29,12 +29,13 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from bench_neus_quality import neus_bench_parser, neus_config, object_part
+from groundtruth_cameras import write_bench_cameras  # bench/ on sys.path, as for bench_neus_quality
 from hhor.camera import project
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.eval.hand import camera_errors
 from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
-from hhor.neus.data import holdout_mask, write_groundtruth_cameras
+from hhor.neus.data import holdout_mask
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.trainer import RESUME_FILE, scene_trainer
 
@@ -131,7 +132,7 @@ def main() -> None:
         if not (frames / "frames.json").is_file():
             extract_frames(capture, frames)
         if not (gt_cams / "cameras_sphere.npz").is_file():
-            write_groundtruth_cameras(capture, frames, gt_cams)
+            write_bench_cameras(capture, frames, gt_cams)
         gt = np.load(gt_cams / "cameras.npz")
         if not (cams / "cameras_sphere.npz").is_file():
             # same bounding sphere as the GT cameras: only the poses are perturbed

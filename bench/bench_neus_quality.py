@@ -48,13 +48,14 @@ import trimesh
 import yaml
 from scipy.spatial.transform import Rotation
 
+from groundtruth_cameras import write_bench_cameras  # bench/ on sys.path, as for bench_neus_quality
 from hhor.capture.groundtruth import at_frames, load_ground_truth
 from hhor.config import EvalConfig, NeusConfig, PostConfig, section
 from hhor.eval.evaluate import score_meshes
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer, sample_points
 from hhor.eval.hand import camera_errors, surface_misfit
 from hhor.frames import extract_frames
-from hhor.neus.data import load_cameras, write_groundtruth_cameras
+from hhor.neus.data import load_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.deformation import ObjectMotion
 from hhor.neus.poses import se3_exp, skew
@@ -168,7 +169,7 @@ def run(capture: Path, work: Path, variant: str, cfg: NeusConfig, threads: int, 
         if not (frames / "frames.json").is_file():
             extract_frames(capture, frames)
         if not (cameras / "cameras_sphere.npz").is_file():
-            write_groundtruth_cameras(capture, frames, cameras)
+            write_bench_cameras(capture, frames, cameras)
     else:
         frames, cameras = tracked / capture.name / "frames", tracked / capture.name / "hand"
         work = work.with_name(f"{work.name}_tracked")

@@ -22,9 +22,10 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from bench_neus_quality import neus_config  # noqa: E402  (run from bench/ or with bench on sys.path)
+from groundtruth_cameras import write_bench_cameras  # bench/ on sys.path, as for bench_neus_quality
 from hhor.eval.geometry import bbox_diagonal, mesh_chamfer
 from hhor.frames import extract_frames
-from hhor.neus.data import Scene, load_scene, write_groundtruth_cameras
+from hhor.neus.data import Scene, load_scene
 from hhor.neus.mesh import extract_mesh
 from hhor.neus.trainer import Trainer
 from hhor.labels import OBJECT
@@ -73,7 +74,7 @@ def main() -> None:
     if not (frames / "frames.json").is_file():
         extract_frames(capture, frames)
     if not (cameras / "cameras_sphere.npz").is_file():
-        write_groundtruth_cameras(capture, frames, cameras)
+        write_bench_cameras(capture, frames, cameras)
     scene = downscale(load_scene(frames, cameras, capture / "gt" / "semantic.npz", cfg.holdout_every), args.scale)
     out = Path(args.work) / args.object / f"{args.variant}_{args.iterations}_{args.tag}"
     trainer = Trainer(scene, cfg, args.variant, out)

@@ -38,7 +38,7 @@ frames:
   scale: 1.0          # resize factor for frames and background
 
 keypoints:
-  detector: mediapipe       # mediapipe, or groundtruth (synthetic captures only: true projections + noise)
+  detector: mediapipe       # mediapipe; groundtruth (true projections + noise) is for benchmarks, never the workflow
   min_confidence: 0.3       # MediaPipe minimum detection confidence
   retry_crop: true          # re-run MediaPipe on a crop around neighbouring detections where it missed
   min_detected_fraction: 0.5  # stop with an error when fewer frames than this have a hand
@@ -64,7 +64,7 @@ fit:
   sphere_margin: 1.5        # NeuS bounding sphere = 1.5 x the fitted hand's radius about its bbox centre
 
 masks:
-  source: estimated         # estimated: from frames, background and hand fit; groundtruth: rendered labels (synthetic only)
+  source: estimated         # estimated: from frames, background and hand fit; groundtruth: rendered labels (results/oracle/ only)
   blur_sigma: 1.0           # px, blur of frame and background before differencing
   dark_offset: 10.0         # added to 0-255 values before the log-ratio (damps noise in dark regions)
   chroma_threshold: 0.10    # log-ratio chroma change that is foreground anywhere
@@ -90,8 +90,8 @@ neus:
   backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
   grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest);
                         # 256 was no better at this budget, with 1.25 GB checkpoints (bench/RESULTS.md)
-  cameras: groundtruth  # groundtruth (synthetic captures) or tracked (results/<id>/hand/cameras*.npz)
-  semantics: groundtruth  # groundtruth (gt/semantic.npz) or masks (results/<id>/masks PNGs 0-3)
+  cameras: tracked       # tracked (results/<id>/hand/cameras*.npz); groundtruth only in results/oracle/ (config/profiles/oracle.yaml)
+  semantics: masks       # masks (<tree>/<id>/masks PNGs 0-3); groundtruth (gt/semantic.npz) only in results/oracle/
   iterations: 2000      # default profile: ours trains in 6.7-7.9 min with one thread beside another training on this 2-core
                         # CPU (grid backend; bench/RESULTS.md, the gate on a lattice); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
                         # config/profiles/long.yaml: 4000, a lower Chamfer again in twice the time ("the long profile")

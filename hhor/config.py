@@ -111,8 +111,8 @@ class NeusConfig:
 
     backend: Literal["grid", "mlp"] = "grid"
     grid_resolution: int = 128  # grid backend: vertices per axis of the finest level over the bounding cube
-    cameras: Literal["groundtruth", "tracked"] = "groundtruth"
-    semantics: Literal["groundtruth", "masks"] = "groundtruth"
+    cameras: Literal["tracked", "groundtruth"] = "tracked"  # groundtruth: the oracle's (hhor.trees)
+    semantics: Literal["masks", "groundtruth"] = "masks"
     iterations: int = 1000
     batch_rays: int = 512
     n_samples: int = 32

@@ -1,7 +1,7 @@
 """The paper's tables from the per-object metric files (pandas): Table 1, the ablation, hand tracking.
 
 Every table is built from the JSON files the stages write (``results/<id>/eval/<variant>.json`` from
-:func:`hhor.eval.evaluate.evaluate_object`, ``results/<id>/hand[/per_frame]/metrics.json`` from the hand fit), so a
+:func:`hhor.eval.evaluate.evaluate_object`, ``results/<id>/eval/tracking[_per_frame].json`` from the scoring of the hand fit), so a
 table is always consistent with the per-object results next to it. Means are over the objects that have a value
 (NaN where a metric is undefined, e.g. no GT mesh).
 """
@@ -26,8 +26,10 @@ EVAL_METRICS = {
     "psnr_object": "holdout_psnr_object",  # held-out PSNR over the object's pixels
 }
 # Paper's names of the ablation steps (each adds one component to the previous row).
-ABLATION_NAMES = {"vanilla": "NeuS", "camera": "+camera", "deformation": "+deformation", "ours": "+guiding (ours)"}
-# Hand-tracking metrics: column name -> key in the fit's metrics.json.
+ABLATION_NAMES = {"vanilla": "NeuS", "camera": "+camera", "deformation": "+deformation (object-rigid)",
+                  "deformation_field": "+deformation (SE(3) field, the paper's)", "ours": "+guiding (ours)",
+                  "ours_head": "ours, mesh labels from the semantic head (the paper's split)"}
+# Hand-tracking metrics: column name -> key in the scoring rule's tracking.json (the fit's metrics.json + its scores).
 HAND_METRICS = {
     "detection_rate": "detection_rate",
     "keypoint_error_px": "keypoint_error_px_median",
@@ -36,6 +38,7 @@ HAND_METRICS = {
     "translation_error_mm": "translation_error_mm_median",
     "observed_fraction": "observed_fraction",  # frames kept by the fit; the next four are over these alone
     "rotation_error_deg_observed": "rotation_error_deg_median_observed",
+    "rotation_error_deg_max_observed": "rotation_error_deg_max_observed",
     "translation_error_mm_observed": "translation_error_mm_median_observed",
     "surface_misfit_px_observed": "surface_misfit_px_median_observed",  # how far the cameras disagree about the object
     "surface_misfit_px_mean_observed": "surface_misfit_px_mean_observed",  # ... and its mean, which shows bad frames

@@ -1,5 +1,7 @@
 from pathlib import Path
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -8,8 +10,8 @@ from scipy.spatial.transform import Rotation
 from hhor.camera import default_intrinsics, project
 from hhor.config import FitConfig, KeypointsConfig, MasksConfig, load_config, stage_config
 from hhor.eval.geometry import kabsch_umeyama
-from hhor.eval.hand import camera_errors, hand_metrics, surface_misfit
-from hhor.hand.export import bounding_sphere, neus_cameras
+from hhor.eval.hand import camera_errors, hand_metrics, score_fit, surface_misfit
+from hhor.hand.export import bounding_sphere, neus_cameras, scene_sphere
 from hhor.hand.fit import SequenceEnergy, fit_sequence, interpolate_cameras, pnp_pose, refine_fit, run_lbfgs, with_cameras
 from hhor.hand.keypoints import Keypoints, groundtruth_keypoints, require_hand
 from hhor.hand.model import HandLayer, load_hand_model
@@ -217,6 +219,30 @@ def test_cameras_sphere_is_consistent(model, truth):
         assert np.isclose(np.linalg.norm(surface[:3] - centre), radius)
 
 
+def test_scene_sphere_is_the_fitted_hand_as_the_cameras_place_it(model, truth):
+    """For the tracked cameras themselves the sphere is the fitted hand's; for other cameras of the same frames (the
+    oracle's true ones) it is built the same way: the hand as those cameras see it, whatever their world frame."""
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    verts = np.asarray(model.v_template)
+    observed = np.arange(N) != 4
+    centre, radius = scene_sphere(verts, w2c, w2c, observed, 1.5)
+    ref_centre, ref_radius = bounding_sphere(verts, 1.5)
+    np.testing.assert_allclose(centre, ref_centre, atol=1e-12)
+    assert np.isclose(radius, ref_radius)
+    # cameras of a world moved by x' = A x + b: the same sphere, moved
+    A, b = Rotation.from_rotvec([0.3, -1.0, 0.5]).as_matrix(), np.array([0.1, -0.2, 0.3])
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = A, b
+    other = w2c @ np.linalg.inv(M)
+    moved_centre, moved_radius = scene_sphere(verts, w2c, other, observed, 1.5)
+    placed = verts @ A.T + b
+    assert np.isclose(moved_radius, bounding_sphere(placed, 1.5)[1])
+    np.testing.assert_allclose(moved_centre, bounding_sphere(placed, 1.5)[0], atol=1e-9)
+    with pytest.raises(ValueError, match="no observed frame"):
+        scene_sphere(verts, w2c, w2c, np.zeros(N, bool))
+
+
 def _true_and_moved_cameras(truth):
     """The true cameras (N, 4, 4) and the same cameras in a world moved by the similarity x' = s A x + b
     (R' = R Aᵀ, T' = s T − R Aᵀ b), with s, A, b."""
@@ -302,3 +328,28 @@ def test_similarity_fit_against_independent_least_squares():
     assert np.isclose(s, ref[0], atol=1e-6)
     np.testing.assert_allclose(A_hat, Rotation.from_rotvec(ref[1:4]).as_matrix(), atol=1e-6)
     np.testing.assert_allclose(b, ref[4:], atol=1e-6)
+
+
+def test_score_fit_reads_the_stage_files_and_scores_against_the_capture(truth, tmp_path):
+    """The scoring rule's view of a fit: fit.npz and frames.json against gt/capture.npz at the frames' source
+    indices (every 2nd video frame here); a fit in the true cameras scores 0, one frame turned by 3° about its
+    camera centre scores 3° there."""
+    w2c = np.tile(np.eye(4), (N, 1, 1))
+    w2c[:, :3, :3], w2c[:, :3, 3] = truth["R"], truth["T"]
+    video = lambda a: np.repeat(a, 2, axis=0)  # noqa: E731  (the 2N video frames; the extracted are the even ones)
+    x_cam = np.einsum("nij,kj->nki", truth["R"], truth["x"]) + truth["T"][:, None]
+    (tmp_path / "gt").mkdir()
+    np.savez(tmp_path / "gt" / "capture.npz", K=K, w2c=video(w2c), hand_pose=truth["pose"], hand_betas=truth["betas"],
+             keypoints_2d=video(truth["uv"]), keypoints_3d=video(x_cam), keypoints_visible=np.ones((2 * N, 21), bool))
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / "frames.json").write_text(json.dumps({"source_indices": list(range(0, 2 * N, 2))}))
+    R = truth["R"].copy()
+    R[5] = Rotation.from_rotvec([0, np.radians(3.0), 0]).as_matrix() @ R[5]
+    T = truth["T"].copy()
+    T[5] = Rotation.from_rotvec([0, np.radians(3.0), 0]).as_matrix() @ T[5]
+    np.savez(tmp_path / "fit.npz", R=R, T=T, K=K, keypoints_2d=truth["uv"], observed=np.ones(N, bool))
+    scores = score_fit(tmp_path / "fit.npz", tmp_path / "frames", tmp_path / "gt" / "capture.npz")
+    assert scores["keypoint_error_px_median"] < 1e-9 and scores["rotation_error_deg_median"] < 0.1
+    assert scores["rotation_error_deg_max"] == pytest.approx(3.0, abs=0.1)
+    with pytest.raises(ValueError, match="is not a capture's gt/capture.npz"):
+        score_fit(tmp_path / "fit.npz", tmp_path / "frames", tmp_path / "fit.npz")

@@ -12,7 +12,7 @@ from hhor.camera import default_intrinsics, pixel_rays, project
 from hhor.capture.groundtruth import load_semantic_at_frames
 from hhor.capture.synthesize import synthesize_capture
 from hhor.config import MasksConfig, SynthesizeConfig, load_config, stage_config
-from hhor.eval.masks import iou, mask_ious
+from hhor.eval.masks import iou, mask_ious, score_masks
 from hhor.frames import extract_frames
 from hhor.hand.model import load_hand_model
 from hhor.masks.foreground import BackgroundModel, check_background, foreground_mask
@@ -162,8 +162,9 @@ def _fit_file(path, fit):
 def test_make_masks_end_to_end_on_a_tiny_capture(tiny):
     meta = json.loads((tiny / "frames" / "frames.json").read_text())
     fit = ground_truth_hand(tiny / "capture", meta["source_indices"])
-    make_masks(tiny / "frames", tiny / "masks", fit_path=_fit_file(tiny / "fit.npz", fit), capture_dir=tiny / "capture")
-    metrics = json.loads((tiny / "masks" / "metrics.json").read_text())
+    make_masks(tiny / "frames", tiny / "masks", fit_path=_fit_file(tiny / "fit.npz", fit))
+    metrics = score_masks(tiny / "masks", tiny / "frames", tiny / "capture" / "gt" / "semantic.npz", tiny / "fit.npz")
+    assert not (tiny / "masks" / "metrics.json").exists()  # the stage does not score itself
     labels = load_labels(tiny / "masks")
     assert labels.shape == (len(meta["source_indices"]), H, W) and set(np.unique(labels)) <= {0, 1, 2, 3}
     gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
@@ -176,8 +177,8 @@ def test_make_masks_end_to_end_on_a_tiny_capture(tiny):
     rng = np.random.default_rng(0)
     turn = Rotation.from_rotvec(rng.normal(0, np.deg2rad(2), (len(fit["R"]), 3))).as_matrix()
     off = {**fit, "R": turn @ fit["R"], "T": fit["T"] + rng.normal(0, 0.003, fit["T"].shape)}
-    make_masks(tiny / "frames", tiny / "masks_off", fit_path=_fit_file(tiny / "fit_off.npz", off), capture_dir=tiny / "capture")
-    perturbed = json.loads((tiny / "masks_off" / "metrics.json").read_text())
+    make_masks(tiny / "frames", tiny / "masks_off", fit_path=_fit_file(tiny / "fit_off.npz", off))
+    perturbed = score_masks(tiny / "masks_off", tiny / "frames", tiny / "capture" / "gt" / "semantic.npz")
     assert perturbed["hand"] > metrics["hand"] - 0.1 and perturbed["object"] > metrics["object"] - 0.15, perturbed
 
 
@@ -186,9 +187,8 @@ def test_frames_without_a_tracked_hand_are_split_by_colour(tiny):
     meta = json.loads((tiny / "frames" / "frames.json").read_text())
     fit = ground_truth_hand(tiny / "capture", meta["source_indices"])
     observed = np.arange(len(fit["R"])) % 2 == 1
-    make_masks(tiny / "frames", tiny / "masks_unobs", fit_path=_fit_file(tiny / "fit_unobs.npz", {**fit, "observed": observed}),
-               capture_dir=tiny / "capture")
-    metrics = json.loads((tiny / "masks_unobs" / "metrics.json").read_text())
+    make_masks(tiny / "frames", tiny / "masks_unobs", fit_path=_fit_file(tiny / "fit_unobs.npz", {**fit, "observed": observed}))
+    metrics = score_masks(tiny / "masks_unobs", tiny / "frames", tiny / "capture" / "gt" / "semantic.npz", tiny / "fit_unobs.npz")
     assert metrics["observed"]["frames"] == observed.sum()
     labels = load_labels(tiny / "masks_unobs")
     gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
@@ -197,16 +197,16 @@ def test_frames_without_a_tracked_hand_are_split_by_colour(tiny):
 
 def test_groundtruth_source_copies_the_rendered_labels(tiny):
     cfg = dataclasses.replace(MasksConfig(), source="groundtruth")
-    make_masks(tiny / "frames", tiny / "masks_gt", cfg, capture_dir=tiny / "capture")
-    metrics = json.loads((tiny / "masks_gt" / "metrics.json").read_text())
-    observed = metrics.pop("observed")
-    assert all(v == 1.0 for v in metrics.values()) and observed.pop("frames") == len(load_labels(tiny / "masks_gt"))
+    make_masks(tiny / "frames", tiny / "masks_gt", cfg, semantic=tiny / "capture" / "gt" / "semantic.npz")
+    metrics = score_masks(tiny / "masks_gt", tiny / "frames", tiny / "capture" / "gt" / "semantic.npz")
+    assert all(v == 1.0 for v in metrics.values()) and "observed" not in metrics
     meta = json.loads((tiny / "frames" / "frames.json").read_text())
     gt = load_semantic_at_frames(tiny / "capture" / "gt" / "semantic.npz", meta["source_indices"])
     assert np.array_equal(load_labels(tiny / "masks_gt"), gt)  # forearm (3) included
-    assert all(v == 1.0 for v in observed.values())
     with pytest.raises(ValueError, match="needs the hand fit"):
-        make_masks(tiny / "frames", tiny / "masks_x", capture_dir=tiny / "capture")
+        make_masks(tiny / "frames", tiny / "masks_x")
+    with pytest.raises(ValueError, match="needs a synthetic capture's gt/semantic.npz"):
+        make_masks(tiny / "frames", tiny / "masks_x", cfg)
 
 
 def test_colour_model_scores_shaded_skin_like_lit_skin():

@@ -39,7 +39,7 @@ def test_ablation_means_per_variant():
     variants = ("vanilla", "camera", "deformation", "ours")
     ev = _evaluations(variants)
     t = ablation_table(ev, variants)
-    assert list(t.index) == list(variants) and list(t["step"]) == ["NeuS", "+camera", "+deformation", "+guiding (ours)"]
+    assert list(t.index) == list(variants) and list(t["step"]) == ["NeuS", "+camera", "+deformation (object-rigid)", "+guiding (ours)"]
     assert t.loc["camera", "cd"] == pytest.approx(np.mean([ev[o, "camera"]["cd"] for o in SHEET]))
     assert (t["objects"] == 3).all()
 

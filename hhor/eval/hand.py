@@ -18,12 +18,17 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
+import trimesh
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from hhor.camera import project
-from hhor.eval.geometry import kabsch_umeyama
+from hhor.capture.groundtruth import GT_FILE, at_frames, load_ground_truth
+from hhor.eval.geometry import kabsch_umeyama, sample_points
 
 
 def camera_centres(w2c: np.ndarray) -> np.ndarray:
@@ -97,13 +102,37 @@ def hand_metrics(keypoints_2d: np.ndarray, w2c: np.ndarray, gt_keypoints_2d: np.
         "keypoint_error_visible_px_median": float(np.median(kp[gt_visible])) if gt_visible.any() else None,
         "rotation_error_deg_median": float(np.median(rot)),
         "rotation_error_deg_mean": float(rot.mean()),
+        "rotation_error_deg_max": float(rot.max()),
         "translation_error_mm_median": float(np.median(trans)),
         "translation_error_mm_mean": float(trans.mean()),
         "alignment_scale": scale,
         "observed_fraction": float(observed.mean()),
         "rotation_error_deg_median_observed": float(np.median(rot_obs)),
+        "rotation_error_deg_max_observed": float(np.max(rot_obs)),  # the worst camera NeuS trains on
         "translation_error_mm_median_observed": float(np.median(trans_obs)),
         "surface_misfit_px_median_observed": float(np.median(misfit_obs)),
         "surface_misfit_px_mean_observed": float(np.mean(misfit_obs)),  # a few bad frames show here, not in the median
         "keypoint_error_px_median_observed": float(np.median(kp[observed])) if observed.any() else None,
     }
+
+
+def score_fit(fit_path: str | Path, frames_dir: str | Path, capture_npz: str | Path, gt_mesh: str | Path | None = None,
+              surface_samples: int = 300) -> dict:
+    """:func:`hand_metrics` of a ``fit.npz`` (rule ``fit_hand``) against a synthetic capture's ``gt/capture.npz``,
+    at the frames of ``frames_dir`` (their ``source_indices`` in the 30 fps video, images resized by its ``scale``);
+    the surface misfit over ``surface_samples`` points of ``gt_mesh`` (the object at its grasp pose, hand frame)
+    when given."""
+    capture_npz = Path(capture_npz)
+    if capture_npz.parts[-2:] != GT_FILE.parts:
+        raise ValueError(f"{capture_npz} is not a capture's {GT_FILE}")
+    meta = json.loads((Path(frames_dir) / "frames.json").read_text())
+    gt = at_frames(load_ground_truth(capture_npz.parents[1]), meta["source_indices"], str(capture_npz))
+    with np.load(fit_path) as fit:
+        w2c = np.tile(np.eye(4), (len(fit["R"]), 1, 1))
+        w2c[:, :3, :3], w2c[:, :3, 3] = fit["R"], fit["T"]
+        keypoints_2d, observed, K = fit["keypoints_2d"], fit["observed"].astype(bool), fit["K"]
+    if len(w2c) != len(gt["w2c"]):
+        raise ValueError(f"{fit_path} has {len(w2c)} frames, {frames_dir} {len(gt['w2c'])}")
+    points = sample_points(trimesh.load(gt_mesh, process=False), surface_samples) if gt_mesh is not None else None
+    scale = float(meta.get("scale", 1.0))
+    return hand_metrics(keypoints_2d, w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], observed, K, points)

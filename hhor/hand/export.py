@@ -7,7 +7,8 @@
 - ``cameras_sphere.npz`` (NeuS layout): ``world_mat_i = [[K, 0], [0, 1]] @ w2c_i`` (4, 4) and
   ``scale_mat_i`` (4, 4) mapping the unit sphere onto the bounding sphere of the scene: centre = centre of the
   fitted hand's axis-aligned bounding box, radius = ``margin`` × the largest Euclidean distance of a hand
-  vertex from it (margin 1.5 by default leaves room for an object held in the hand); the same for all i.
+  vertex from it (margin 1.5 by default leaves room for an object held in the hand); the same for all i. Any other
+  cameras NeuS trains on (the oracle's true ones) get theirs from the same fitted hand (:func:`scene_sphere`).
 - ``fit.jpg``: the fitted hand mesh drawn over a few frames.
 """
 
@@ -27,6 +28,20 @@ def bounding_sphere(vertices: np.ndarray, margin: float = 1.5) -> tuple[np.ndarr
         raise ValueError(f"sphere margin must be positive, got {margin}")
     centre = (vertices.min(0) + vertices.max(0)) / 2
     return centre, float(margin * np.linalg.norm(vertices - centre, axis=1).max())
+
+
+def scene_sphere(vertices: np.ndarray, fit_w2c: np.ndarray, w2c: np.ndarray, observed: np.ndarray,
+                 margin: float = 1.5) -> tuple[np.ndarray, float]:
+    """The NeuS bounding sphere for cameras ``w2c`` (N, 4, 4), built the same way whichever cameras NeuS uses:
+    :func:`bounding_sphere` of the fitted hand (canonical vertices (V, 3)) as those cameras place it, i.e. of
+    ``c2w_t · fit_w2c_t · v`` over the ``observed`` (N,) frames of the fit (``fit_w2c`` (N, 4, 4)). For the tracked
+    cameras themselves (``w2c = fit_w2c``) that is the fitted hand's own sphere."""
+    use = np.asarray(observed, bool)
+    if not use.any():
+        raise ValueError("no observed frame to place the fitted hand by")
+    placed = np.linalg.inv(w2c[use]) @ fit_w2c[use]  # (M, 4, 4) canonical of the fit -> the cameras' world
+    points = np.einsum("mij,vj->mvi", placed[:, :3, :3], vertices) + placed[:, None, :3, 3]
+    return bounding_sphere(points.reshape(-1, 3), margin)
 
 
 def neus_cameras(K: np.ndarray, w2c: np.ndarray, centre: np.ndarray, radius: float) -> dict[str, np.ndarray]:
@@ -84,6 +99,6 @@ def write_fit(out_dir: str | Path, fit: HandFit, frames: np.ndarray, sphere_marg
     fields = {k: v for k, v in vars(fit).items() if isinstance(v, np.ndarray)}
     np.savez_compressed(out_dir / "fit.npz", **fields, seconds=fit.seconds)
     np.savez_compressed(out_dir / "cameras.npz", K=fit.K, w2c=fit.w2c, observed=fit.observed)
-    centre, radius = bounding_sphere(fit.vertices, sphere_margin)
+    centre, radius = scene_sphere(fit.vertices, fit.w2c, fit.w2c, fit.observed, sphere_margin)
     np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(fit.K, fit.w2c, centre, radius))
     write_image(out_dir / "fit.jpg", fit_picture(frames, fit))

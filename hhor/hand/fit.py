@@ -409,23 +409,6 @@ def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, 
     return refined, {**info, "seconds": seconds}
 
 
-def groundtruth_scores(fit: HandFit, capture_dir: str | Path, source_indices, scale: float = 1.0) -> dict:
-    """:func:`hhor.eval.hand.hand_metrics` of ``fit`` against a synthetic capture's ground truth at the frames
-    ``source_indices`` (video frame numbers) of images resized by ``scale``; the surface misfit over 300 samples
-    of ``capture_dir/gt_mesh.ply`` when it exists (the object at its grasp pose, hand frame)."""
-    import trimesh
-
-    from hhor.capture.groundtruth import at_frames, load_ground_truth
-    from hhor.eval.geometry import sample_points
-    from hhor.eval.hand import hand_metrics
-
-    gt = at_frames(load_ground_truth(capture_dir), source_indices, str(capture_dir))
-    mesh = Path(capture_dir) / "gt_mesh.ply"
-    points = sample_points(trimesh.load(mesh, process=False), 300) if mesh.is_file() else None
-    return hand_metrics(fit.keypoints_2d, fit.w2c, gt["keypoints_2d"] * scale, gt["w2c"], gt["keypoints_visible"], fit.observed,
-                        fit.K, points)
-
-
 # ------------------------------------------------------------------------------------------------------ the stage
 def fit_intrinsics(width: int, height: int, cfg: FitConfig) -> np.ndarray:
     """K (3, 3) of the fit: f = ``focal_px``, or ``focal_factor`` · min(H, W); principal point at the centre."""
@@ -437,16 +420,14 @@ def fit_intrinsics(width: int, height: int, cfg: FitConfig) -> np.ndarray:
 
 def fit_hand(
     keypoints_path: str | Path, frames_dir: str | Path, out_dir: str | Path, cfg: FitConfig = FitConfig(),
-    hand_cfg: HandConfig = HandConfig(), capture_dir: str | Path | None = None, min_detected_fraction: float = 0.5,
-    masks_cfg: MasksConfig = MasksConfig(),
+    hand_cfg: HandConfig = HandConfig(), min_detected_fraction: float = 0.5, masks_cfg: MasksConfig = MasksConfig(),
 ) -> dict:  # fmt: skip
     """Rule ``fit_hand``: fit, write the files of :mod:`hhor.hand.export` and ``metrics.json``; returns the metrics.
 
-    ``metrics.json`` always holds the fit's own figures (detection rate, reprojection error against the
-    detections, time); for a synthetic capture (``capture_dir/gt/capture.npz`` exists) also the scores of
-    :func:`hhor.eval.hand.hand_metrics`.
+    ``metrics.json`` holds the fit's own figures (detection rate, reprojection error against the detections,
+    observed fraction, time); its scores against a synthetic capture's ground truth are the scoring rule's
+    (:func:`hhor.eval.hand.score_fit`).
     """
-    from hhor.capture.groundtruth import has_ground_truth
     from hhor.frames import load_frames
     from hhor.hand.export import write_fit
     from hhor.hand.keypoints import require_hand
@@ -472,13 +453,12 @@ def fit_hand(
         "frames": n,
         "detection_rate": kp.detection_rate,
         "detector": kp.detector,
+        "observed_fraction": float(np.mean(fit.observed)),
         "reprojection_error_px_median": float(np.nanmedian(fit.reprojection_error)),
         "fit_seconds": fit.seconds,
         "share_hand_params": cfg.share_hand_params,
         "energy": fit.energy,
         "feature_refinement": features,
     }
-    if has_ground_truth(capture_dir):
-        metrics.update(groundtruth_scores(fit, capture_dir, meta["source_indices"], float(meta.get("scale", 1.0))))
     (Path(out_dir) / "metrics.json").write_text(json.dumps(metrics, indent=1))
     return metrics

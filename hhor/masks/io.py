@@ -7,8 +7,8 @@ Output directory (written under a temporary name, renamed when complete)::
                            take it for empty space)
     overlay.jpg            some frames with the labels blended in
     masks.json             source ("estimated" | "groundtruth"), frame count, seconds per frame
-    metrics.json           synthetic captures only: IoUs against the GT (definitions in hhor.eval.masks) over all
-                           frames, and under "observed" over the frames with a tracked hand (the ones NeuS uses)
+
+Their scores against a synthetic capture's ground truth are the scoring rule's (:func:`hhor.eval.masks.score_masks`).
 """
 
 from __future__ import annotations
@@ -22,9 +22,8 @@ import cv2
 import numpy as np
 import torch
 
-from hhor.capture.groundtruth import SEMANTIC_FILE, at_frames, has_ground_truth, load_ground_truth, load_semantic_at_frames
+from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
 from hhor.config import HandConfig, MasksConfig
-from hhor.eval.masks import mask_ious
 from hhor.frames import load_frames
 from hhor.hand.model import HandLayer, load_hand_model
 from hhor.labels import BACKGROUND, FOREARM
@@ -61,28 +60,20 @@ def ground_truth_hand(capture_dir: str | Path, source_indices, hand_cfg: HandCon
     return {"K": gt["K"], "R": gt["w2c"][:, :3, :3], "T": gt["w2c"][:, :3, 3], "vertices": out.vertices[0].numpy(), "faces": model.f, "observed": np.ones(n, bool)}
 
 
-def load_gt_labels(capture_dir: str | Path, source_indices) -> np.ndarray:
-    """GT labels (N, H, W) uint8 0-3 of a synthetic capture at the extracted frames."""
-    path = Path(capture_dir) / SEMANTIC_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist: masks.source 'groundtruth' needs a synthetic capture")
-    return load_semantic_at_frames(path, source_indices)
-
-
-def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = MasksConfig(), fit_path: str | Path | None = None, capture_dir: str | Path | None = None, hand_cfg: HandConfig = HandConfig()) -> dict:
+def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = MasksConfig(), fit_path: str | Path | None = None,
+               semantic: str | Path | None = None, hand_cfg: HandConfig = HandConfig()) -> dict:
     """Write the semantic maps of ``frames_dir`` into ``out_dir`` (layout in the module docstring).
 
-    ``cfg.source`` "estimated" needs ``fit_path``; "groundtruth" needs a synthetic ``capture_dir``. When
-    ``capture_dir`` holds ground truth, ``metrics.json`` scores the maps. Returns the ``masks.json`` contents.
+    ``cfg.source`` "estimated" needs ``fit_path``; "groundtruth" (a diagnostic) copies a synthetic capture's
+    ``semantic`` maps (``gt/semantic.npz``). Returns the ``masks.json`` contents.
     """
     frames_dir, out_dir = Path(frames_dir), Path(out_dir)
     frames, bg, meta = load_frames(frames_dir)
-    synthetic = has_ground_truth(capture_dir)
-    gt_labels = load_gt_labels(capture_dir, meta["source_indices"]) if synthetic or cfg.source == "groundtruth" else None
     start = time.perf_counter()
     if cfg.source == "groundtruth":
-        labels = gt_labels.astype(np.uint8)
-        foreground = gt_labels > 0
+        if semantic is None:
+            raise ValueError("masks.source 'groundtruth' needs a synthetic capture's gt/semantic.npz (semantic)")
+        labels = load_semantic_at_frames(semantic, meta["source_indices"]).astype(np.uint8)
     else:
         if fit_path is None:
             raise ValueError("masks.source 'estimated' needs the hand fit (fit_path)")
@@ -95,8 +86,6 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
             fit["observed"], frames_name=str(frames_dir / "images"), bg_name=str(frames_dir / "bg.png"),
         )  # fmt: skip
         labels = np.where((maps.labels == BACKGROUND) & maps.foreground & maps.forearm, FOREARM, maps.labels).astype(np.uint8)
-        foreground = maps.foreground
-    observed = np.ones(len(frames), bool) if cfg.source == "groundtruth" else np.asarray(fit["observed"], bool)
     seconds = (time.perf_counter() - start) / len(frames)
 
     tmp = out_dir.with_name(out_dir.name + ".partial")
@@ -109,11 +98,6 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
     write_image(tmp / "overlay.jpg", sheet)
     info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object", "3": "forearm"}}
     (tmp / "masks.json").write_text(json.dumps(info, indent=1))
-    if gt_labels is not None:
-        scores = mask_ious(labels, foreground, gt_labels)
-        if observed.any():  # the frames NeuS trains on (hhor.neus.data): those with a tracked hand
-            scores["observed"] = {"frames": int(observed.sum()), **mask_ious(labels[observed], foreground[observed], gt_labels[observed])}
-        (tmp / "metrics.json").write_text(json.dumps(scores, indent=1))
     shutil.rmtree(out_dir, ignore_errors=True)
     tmp.rename(out_dir)
     return info

@@ -23,11 +23,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import trimesh
 
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
 from hhor.frames import load_frames
-from hhor.hand.export import bounding_sphere, neus_cameras
+from hhor.hand.export import bounding_sphere, neus_cameras, scene_sphere
 from hhor.labels import FOREARM
 from hhor.video import read_image
 
@@ -72,19 +71,29 @@ def write_cameras(out_dir: str | Path, K: np.ndarray, w2c: np.ndarray, points: n
     np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(K, w2c, *bounding_sphere(points, margin)))
 
 
-def write_groundtruth_cameras(capture_dir: str | Path, frames_dir: str | Path, out_dir: str | Path, margin: float = 1.15) -> None:
-    """Cameras of a synthetic capture's extracted frames from its GT, in the tracking stage's format.
+def write_groundtruth_cameras(capture_npz: str | Path, frames_dir: str | Path, fit_path: str | Path, out_dir: str | Path,
+                              margin: float = 1.5) -> None:
+    """``cameras.npz`` and ``cameras_sphere.npz`` (the tracking stage's layouts, :mod:`hhor.hand.export`) of a
+    synthetic capture's true cameras (``gt/capture.npz``) at the extracted frames: the oracle's cameras.
 
-    The bounding sphere encloses the GT hand keypoints and the GT object mesh (hand-canonical frame) × ``margin``.
+    The bounding sphere is built as for the tracked cameras, from the hand fit at ``fit_path`` and ``margin``
+    (:func:`hhor.hand.export.scene_sphere`): no ground-truth shape decides the scene's extent.
     """
-    capture_dir = Path(capture_dir)
-    gt = load_ground_truth(capture_dir)
+    capture_npz = Path(capture_npz)
+    gt = load_ground_truth(capture_npz.parents[1])
     idx = json.loads((Path(frames_dir) / "frames.json").read_text())["source_indices"]
-    c2w = np.linalg.inv(gt["w2c"])
-    keypoints = np.einsum("tij,tkj->tki", c2w[:, :3, :3], gt["keypoints_3d"]) + c2w[:, None, :3, 3]
-    mesh = trimesh.load(capture_dir / "gt_mesh.ply", process=False)
-    points = np.concatenate([keypoints.reshape(-1, 3), np.asarray(mesh.vertices)])
-    write_cameras(out_dir, gt["K"], at_frames(gt, idx, str(capture_dir))["w2c"], points, margin)
+    w2c = at_frames(gt, idx, str(capture_npz))["w2c"]
+    with np.load(fit_path) as fit:
+        fit_w2c = np.tile(np.eye(4), (len(fit["R"]), 1, 1))
+        fit_w2c[:, :3, :3], fit_w2c[:, :3, 3] = fit["R"], fit["T"]
+        vertices, observed = fit["vertices"], fit["observed"]
+    if len(fit_w2c) != len(w2c):
+        raise ValueError(f"{fit_path} has {len(fit_w2c)} frames, {frames_dir} {len(w2c)}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    np.savez(out_dir / "cameras.npz", K=gt["K"], w2c=w2c)
+    centre, radius = scene_sphere(vertices, fit_w2c, w2c, observed, margin)
+    np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(gt["K"], w2c, centre, radius))
 
 
 def load_label_maps(source: str | Path, frames_meta: dict, n_frames: int, hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:

@@ -1,9 +1,11 @@
 # Shared by all rules: config and objects-sheet validation, wildcard constraints, input functions.
 import re
+from pathlib import Path
 
 from snakemake.utils import validate
 
 from hhor.dataset import is_synthetic, load_objects_sheet, object_section
+from hhor.trees import METHOD_TREE, ORACLE_TREE, oracle_overlay, refuse_groundtruth_inputs
 
 
 validate(config, schema="../schemas/config.schema.yaml")
@@ -46,11 +48,35 @@ def capture_inputs(wildcards):
     return {"video": str(files.video), "bg": str(files.background)}
 
 
-def object_config(obj, name):
-    """Config section ``name`` for object ``obj``: config.yaml (+ profiles) with the sheet's per-object overrides."""
-    return object_section(config, SHEET, obj, name)
+# Result trees. results/ is the method: every stage from the video alone (tracked cameras, estimated maps). The
+# labelled diagnostic results/oracle/ applies config/profiles/oracle.yaml on top (NeuS on the synthetic captures'
+# ground-truth cameras and maps), so both tables can be built side by side.
+ORACLE_PROFILE = Path(workflow.basedir) / "config" / "profiles" / "oracle.yaml"
+TREES = {METHOD_TREE: {}, ORACLE_TREE: oracle_overlay(ORACLE_PROFILE)}
+
+
+wildcard_constraints:
+    tree="|".join(re.escape(t) for t in TREES),
+
+
+def object_config(obj, name, tree=METHOD_TREE):
+    """Config section ``name`` for object ``obj`` in result tree ``tree``: config.yaml (+ profiles), the tree's
+    overlay (the oracle profile), then the sheet's per-object overrides. Outside the oracle tree a setting that
+    feeds ground truth into the reconstruction is refused."""
+    values = object_section(config, SHEET, obj, name, TREES[tree])
+    if tree != ORACLE_TREE:
+        refuse_groundtruth_inputs(name, values, f"object {obj!r} in {tree}/", ORACLE_PROFILE)
+    return values
 
 
 def params_of(name):
-    """Params function giving a rule the object's config section ``name`` (so an override reruns that object only)."""
-    return lambda wc: object_config(wc.obj if hasattr(wc, "obj") else wc.syn, name)
+    """Params function giving a rule the object's config section ``name`` in its tree (so an override reruns that
+    object only)."""
+    return lambda wc: object_config(wc.obj if hasattr(wc, "obj") else wc.syn, name, getattr(wc, "tree", METHOD_TREE))
+
+
+def require_synthetic(obj, setting):
+    """Stop with an error when ``setting`` (a ground-truth input) is asked of a real capture, which has none."""
+    if obj not in SYNTHETIC:
+        raise ValueError(f"object {obj!r} is a real capture ({capture_dir(obj)}) without ground truth: {setting} needs a "
+                         f"synthetic capture; results/ (the method) needs none, results/oracle/ is for synthetic captures only")

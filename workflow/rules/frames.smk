@@ -1,4 +1,4 @@
-# Video -> frames at the configured rate and resolution, for synthetic and real captures alike.
+# Video -> frames at the configured rate and resolution, for synthetic and real captures alike (shared by the trees).
 
 
 rule extract_frames:
@@ -7,10 +7,9 @@ rule extract_frames:
     output:
         report(directory("results/{obj}/frames"), patterns=["preview.jpg"], category="Frames", subcategory="{obj}"),
     params:
-        capture_dir=lambda wc: capture_dir(wc.obj),
         frames=params_of("frames"),
     log:
-        "logs/extract_frames/{obj}.log",
+        "logs/results/extract_frames/{obj}.log",
     threads: 1
     script:
         "../scripts/extract_frames.py"

@@ -1,9 +1,5 @@
 # Hand tracking: 2D keypoints per frame, then a whole-sequence hand fit that gives one calibrated camera per frame.
-
-
-def ground_truth_dir(wildcards):
-    """Capture directory of an object, passed to the stage so that synthetic captures are scored."""
-    return capture_dir(wildcards.obj)
+# Shared by the result trees (results/<id>/hand); scored against ground truth by score_tracking (evaluate.smk).
 
 
 rule detect_keypoints:
@@ -13,11 +9,10 @@ rule detect_keypoints:
         keypoints="results/{obj}/hand/keypoints.npz",
         overlay=report("results/{obj}/hand/keypoints.jpg", category="Hand tracking", subcategory="{obj}"),
     params:
-        capture_dir=ground_truth_dir,
         keypoints=params_of("keypoints"),
         hand=params_of("hand"),
     log:
-        "logs/detect_keypoints/{obj}.log",
+        "logs/results/detect_keypoints/{obj}.log",
     threads: 1
     script:
         "../scripts/detect_keypoints.py"
@@ -34,15 +29,14 @@ rule fit_hand:
         metrics="results/{obj}/hand/metrics.json",
         picture=report("results/{obj}/hand/fit.jpg", category="Hand tracking", subcategory="{obj}"),
     params:
-        capture_dir=ground_truth_dir,
         fit=params_of("fit"),
         keypoints=params_of("keypoints"),
         hand=params_of("hand"),
         masks=params_of("masks"),
     log:
-        "logs/fit_hand/{obj}.log",
+        "logs/results/fit_hand/{obj}.log",
     benchmark:
-        "benchmarks/fit_hand/{obj}.tsv"
+        "benchmarks/results/fit_hand/{obj}.tsv"
     threads: 2
     script:
         "../scripts/fit_hand.py"
@@ -56,12 +50,11 @@ use rule fit_hand as fit_hand_per_frame with:
         metrics="results/{obj}/hand/per_frame/metrics.json",
         picture=report("results/{obj}/hand/per_frame/fit.jpg", category="Hand tracking", subcategory="{obj}"),
     params:
-        capture_dir=ground_truth_dir,
         fit=lambda wc: {**object_config(wc.obj, "fit"), "share_hand_params": False},
         keypoints=params_of("keypoints"),
         hand=params_of("hand"),
         masks=params_of("masks"),
     log:
-        "logs/fit_hand_per_frame/{obj}.log",
+        "logs/results/fit_hand_per_frame/{obj}.log",
     benchmark:
-        "benchmarks/fit_hand_per_frame/{obj}.tsv"
+        "benchmarks/results/fit_hand_per_frame/{obj}.tsv"

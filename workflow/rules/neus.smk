@@ -1,44 +1,41 @@
-# neus stage rules (see workflow/rules/common.smk for SHEET, OBJECTS, capture_dir, ...).
+# neus stage rules, per result tree (see workflow/rules/common.smk for SHEET, TREES, capture_dir, ...).
 
-NEUS_VARIANTS = ["vanilla", "camera", "deformation", "ours"]
+NEUS_VARIANTS = ["vanilla", "camera", "deformation", "deformation_field", "ours"]  # trained (hhor.neus.trainer)
+# Meshes of a trained variant with other settings: ours_head is ours' model with the paper's vertex labels, the
+# semantic head's argmax (neus.mesh_labels: head), for the ablation beside the default (labels from the views).
+MESH_VARIANTS = {"ours_head": ("ours", {"mesh_labels": "head"})}
 
 
 wildcard_constraints:
-    variant="|".join(NEUS_VARIANTS),
+    variant="|".join([*NEUS_VARIANTS, *MESH_VARIANTS]),
 
 
-_REAL_CAPTURE_SETTINGS = {"cameras": ("groundtruth", "tracked"), "semantics": ("groundtruth", "masks")}
+def trained(wildcards):
+    """The run directory of the training a variant's mesh comes from."""
+    variant = MESH_VARIANTS.get(wildcards.variant, (wildcards.variant,))[0]
+    return f"{wildcards.tree}/{wildcards.obj}/neus/{variant}"
 
 
-def _require_tracked_inputs(obj):
-    """A real capture has no GT: stop with one error naming every neus setting that asks for it."""
-    if obj in SYNTHETIC:
-        return
-    cfg = object_config(obj, "neus")
-    bad = [(key, gt, alt) for key, (gt, alt) in _REAL_CAPTURE_SETTINGS.items() if cfg[key] == gt]
-    if bad:
-        wrong = ", ".join(f"neus.{key}: {gt}" for key, gt, _ in bad)
-        fix = ", ".join(f"neus.{key}: {alt}" for key, _, alt in bad)
-        raise ValueError(f"object {obj!r} is a real capture ({capture_dir(obj)}) without ground truth: {wrong} "
-                         f"needs a synthetic capture; use {fix} (config, a profile such as "
-                         f"config/profiles/tracked.yaml, or the sheet's overrides column)")
+def mesh_neus_params(wildcards):
+    """The neus section a variant's mesh is extracted with."""
+    return {**object_config(wildcards.obj, "neus", wildcards.tree), **MESH_VARIANTS.get(wildcards.variant, (None, {}))[1]}
 
 
 def neus_cameras(wildcards):
-    """Cameras of an object (cameras.npz + cameras_sphere.npz): GT (synthetic captures) or the tracking stage's."""
-    _require_tracked_inputs(wildcards.obj)
-    if object_config(wildcards.obj, "neus")["cameras"] == "tracked":
+    """Cameras of an object (cameras.npz + cameras_sphere.npz): the tracking stage's, or GT (oracle tree only)."""
+    if object_config(wildcards.obj, "neus", wildcards.tree)["cameras"] == "tracked":
         root = f"results/{wildcards.obj}/hand"
     else:
-        root = f"results/{wildcards.obj}/neus/cameras_gt"
+        require_synthetic(wildcards.obj, "neus.cameras: groundtruth")
+        root = f"{wildcards.tree}/{wildcards.obj}/neus/cameras_gt"
     return {"cameras": f"{root}/cameras.npz", "cameras_sphere": f"{root}/cameras_sphere.npz"}
 
 
 def neus_semantics(wildcards):
-    """Semantic maps of an object: the masks stage's output or the rendered GT labels (synthetic captures)."""
-    _require_tracked_inputs(wildcards.obj)
-    if object_config(wildcards.obj, "neus")["semantics"] == "masks":
-        return f"results/{wildcards.obj}/masks/labels"
+    """Semantic maps of an object: the masks stage's output, or a synthetic capture's GT labels (oracle tree only)."""
+    if object_config(wildcards.obj, "neus", wildcards.tree)["semantics"] == "masks":
+        return f"{wildcards.tree}/{wildcards.obj}/masks/labels"
+    require_synthetic(wildcards.obj, "neus.semantics: groundtruth")
     return f"{capture_dir(wildcards.obj)}/gt/semantic.npz"
 
 
@@ -46,13 +43,14 @@ rule groundtruth_cameras:
     input:
         frames="results/{obj}/frames",
         gt=lambda wc: f"{capture_dir(wc.obj)}/gt/capture.npz",
+        fit="results/{obj}/hand/fit.npz",
     output:
-        cameras="results/{obj}/neus/cameras_gt/cameras.npz",
-        cameras_sphere="results/{obj}/neus/cameras_gt/cameras_sphere.npz",
+        cameras="{tree}/{obj}/neus/cameras_gt/cameras.npz",
+        cameras_sphere="{tree}/{obj}/neus/cameras_gt/cameras_sphere.npz",
     params:
-        capture_dir=lambda wc: capture_dir(wc.obj),
+        fit=params_of("fit"),
     log:
-        "logs/groundtruth_cameras/{obj}.log",
+        "logs/{tree}/groundtruth_cameras/{obj}.log",
     script:
         "../scripts/groundtruth_cameras.py"
 
@@ -63,17 +61,17 @@ rule train_neus:
         frames="results/{obj}/frames",
         semantics=neus_semantics,
     output:
-        checkpoint="results/{obj}/neus/{variant}/checkpoint.pt",
-        cameras="results/{obj}/neus/{variant}/cameras.npz",
-        metrics="results/{obj}/neus/{variant}/metrics.json",
-        holdout=report("results/{obj}/neus/{variant}/holdout.jpg", category="NeuS", subcategory="{obj}"),
+        checkpoint="{tree}/{obj}/neus/{variant}/checkpoint.pt",
+        cameras="{tree}/{obj}/neus/{variant}/cameras.npz",
+        metrics="{tree}/{obj}/neus/{variant}/metrics.json",
+        holdout=report("{tree}/{obj}/neus/{variant}/holdout.jpg", category="NeuS", subcategory="{obj}"),
     params:
         neus=params_of("neus"),
     log:
-        "logs/train_neus/{obj}_{variant}.log",
+        "logs/{tree}/train_neus/{obj}_{variant}.log",
     benchmark:
-        "benchmarks/train_neus/{obj}_{variant}.tsv"
-    threads: 1  # two one-thread vanilla trainings side by side: 5.1 min each; one two-thread alone: 4.0 min (README)
+        "benchmarks/{tree}/train_neus/{obj}_{variant}.tsv"
+    threads: 1  # two one-thread trainings side by side finish about 1.6x as many as one two-thread training (docs)
     resources:
         gpu=1,
     script:
@@ -82,16 +80,16 @@ rule train_neus:
 
 rule extract_mesh:
     input:
-        checkpoint="results/{obj}/neus/{variant}/checkpoint.pt",
-        cameras="results/{obj}/neus/{variant}/cameras.npz",
+        checkpoint=lambda wc: f"{trained(wc)}/checkpoint.pt",
+        cameras=lambda wc: f"{trained(wc)}/cameras.npz",
         frames="results/{obj}/frames",
         semantics=neus_semantics,
     output:
-        "results/{obj}/neus/{variant}/mesh.ply",
+        "{tree}/{obj}/neus/{variant}/mesh.ply",
     params:
-        neus=params_of("neus"),
+        neus=mesh_neus_params,
     log:
-        "logs/extract_mesh/{obj}_{variant}.log",
+        "logs/{tree}/extract_mesh/{obj}_{variant}.log",
     threads: 1
     script:
         "../scripts/extract_mesh.py"

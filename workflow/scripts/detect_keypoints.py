@@ -12,5 +12,4 @@ detect_keypoints(
     Path(snakemake.output.keypoints).parent,
     section(KeypointsConfig, snakemake.params.keypoints, "keypoints"),
     section(HandConfig, snakemake.params.hand, "hand").side,
-    snakemake.params.capture_dir,
 )

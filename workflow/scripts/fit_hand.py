@@ -16,7 +16,6 @@ fit_hand(
     Path(snakemake.output.fit).parent,
     section(FitConfig, snakemake.params.fit, "fit"),
     section(HandConfig, snakemake.params.hand, "hand"),
-    snakemake.params.capture_dir,
     section(KeypointsConfig, snakemake.params.keypoints, "keypoints").min_detected_fraction,
     section(MasksConfig, snakemake.params.masks, "masks"),
 )

@@ -1,9 +1,11 @@
-"""Snakemake adapter for rule groundtruth_cameras."""
+"""Snakemake adapter for rule groundtruth_cameras (the oracle tree's cameras)."""
 import sys
 from pathlib import Path
 
 sys.stderr = open(snakemake.log[0], "w")
 
+from hhor.config import FitConfig, section
 from hhor.neus.data import write_groundtruth_cameras
 
-write_groundtruth_cameras(snakemake.params.capture_dir, snakemake.input.frames, Path(snakemake.output.cameras).parent)
+write_groundtruth_cameras(snakemake.input.gt, snakemake.input.frames, snakemake.input.fit, Path(snakemake.output.cameras).parent,
+                          section(FitConfig, snakemake.params.fit, "fit").sphere_margin)

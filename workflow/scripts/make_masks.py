@@ -12,6 +12,6 @@ make_masks(
     Path(snakemake.output.info).parent,
     section(MasksConfig, snakemake.params.masks, "masks"),
     fit_path=snakemake.input.get("fit"),
-    capture_dir=snakemake.params.capture_dir,
+    semantic=snakemake.input.get("semantic"),
     hand_cfg=section(HandConfig, snakemake.params.hand, "hand"),
 )
