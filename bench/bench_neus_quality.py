@@ -33,7 +33,7 @@ with slip (the default captures have 2 mm / 2°) are the deformation-field exper
 A run with ``neus.seed`` s > 0 (``--set seed=s`` or ``--seeds``) works in ``<variant>_seed<s>``.
 ``--seeds`` trains every object and variant once per ``neus.seed`` (network init, ray draws) and then prints, per
 variant, the mean over the objects for each seed and their mean and standard deviation over the seeds: one
-training's result differs from another seed's by about as much as many of the changes measured in bench/RESULTS.md.
+training's result differs from another seed's by about as much as many of the changes measured in docs/results/neus.md.
 """
 
 import argparse

@@ -1,7 +1,8 @@
-# hhor pipeline configuration: every knob, one section per stage.
-# Budget profiles (config/profiles/{quick,default,paper}.yaml) override parts of this file:
-#   snakemake --cores 2 --configfile config/profiles/quick.yaml ...
-# Unknown keys are rejected (workflow/schemas/config.schema.yaml).
+# hhor pipeline configuration: every knob, one section per stage, one comment line per key (meaning, unit, values).
+# Budget profiles (config/profiles/{quick,default,long,paper}.yaml) override parts of this file:
+#   snakemake --cores 2 results/table1.csv --configfile config/profiles/quick.yaml
+# The oracle tree results/oracle/ applies config/profiles/oracle.yaml itself: never pass it with --configfile.
+# Unknown keys are rejected (workflow/schemas/config.schema.yaml). Why each value is what it is: docs/config.md.
 
 dataset:
   # One row per object: id, name, subset (daily|sculpture), has_gt, source. `source` is `scan:<name>`
@@ -83,18 +84,15 @@ masks:
   colour_weight: 1.0        # weight of the colour log-likelihood ratio against the prior
   forearm_object_llr: 2.0   # forearm-region foreground with a colour llr below minus this stays object (held in front)
   grabcut_iterations: 2     # GrabCut refinement of the hand/object split (0: off)
-  forearm_margin: 1.5       # forearm proxy radius / wrist radius (1.25 missed the forearm of a tracked wrist that is off)
+  forearm_margin: 1.5       # forearm proxy radius / wrist radius
   forearm_length_m: 0.35
 
 neus:
   backend: grid         # grid: multi-resolution feature grid (fast); mlp: the paper's 8x256 SDF network
-  grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest);
-                        # 256 was no better at this budget, with 1.25 GB checkpoints (bench/RESULTS.md)
+  grid_resolution: 128  # grid: vertices per axis of the finest of its 8 levels over the bounding cube (16 at the coarsest)
   cameras: tracked       # tracked (results/<id>/hand/cameras*.npz); groundtruth only in results/oracle/ (config/profiles/oracle.yaml)
   semantics: masks       # masks (<tree>/<id>/masks PNGs 0-3); groundtruth (gt/semantic.npz) only in results/oracle/
-  iterations: 2000      # default profile: ours trains in 6.7-7.9 min with one thread beside another training on this 2-core
-                        # CPU (grid backend; bench/RESULTS.md, the gate on a lattice); 1000 took half the time at a higher canonical Chamfer (bench/RESULTS.md, "What the speed buys")
-                        # config/profiles/long.yaml: 4000, a lower Chamfer again in twice the time ("the long profile")
+  iterations: 2000      # joint training iterations (quick profile 300, long 4000, paper 100000)
   batch_rays: 512
   n_samples: 32         # stratified samples per ray (paper 64)
   n_importance: 32      # NeuS up-sampled samples per ray (paper 64)
@@ -103,51 +101,28 @@ neus:
   eikonal_fraction: 0.25  # random fraction of samples the eikonal term is evaluated on (unbiased); 1: all
   lr: 1.0e-3            # network weights (paper 5e-4)
   grid_lr: 1.0e-2       # grid features
-  pose_lr: 3.0e-4       # per-frame se(3) corrections; 1e-3 gave a larger object CD on GT and on tracked cameras
-                        # (bench/RESULTS.md, camera step), 3e-3 larger still
-  pose_decay: 3.0       # decoupled decay of the se(3) corrections towards 0 (AdamW): bounds the random walk of
-                        # the corrections on exact cameras (bench/RESULTS.md, camera step); 10 or more held back 3° corrections
-  pose_start: 0.0       # fraction of iterations before which the corrections stay 0; 0.3 kept exact cameras from
-                        # costing Chamfer, but left 2.22° of a 3° error instead of 1.62° (bench/RESULTS.md, camera step)
-  pose_polish: 4        # pose polish: Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after
-                        # the iterations, ending with the mean of the second half's (hhor.neus.pose_polish); variants with
-                        # pose refinement only. 4 took the 3° / 5 mm bench from 0.99–1.10° to 0.79–0.92° in about 75 s more
-                        # a training (2 or 6 did as well); on exact cameras `ours` ends 0.33–0.50° off instead of
-                        # 0.19–0.25° (the mesh is the frozen scene's either way); 0: off (bench/RESULTS.md, "Four polish rounds")
-  pose_polish_rays: 512  # pixels per frame and polish round, drawn from the foreground and a band of background around the
-                         # silhouette in proportion to the image gradient (1024 uniform draws did no better in twice the time)
-  coarse_to_fine: features  # with pose corrections, what the BARF weights act on: features (the field's finer levels
-                        # come on over the first half) or gradient (the field whole from the start; only the gradient
-                        # reaching the cameras and the object's motion is coarse-to-fine; hhor.neus.encodings).
-                        # gradient: ours' object part level (-0.027, SE 0.027, 3 seeds) and a fifth slower; the 3° bench
-                        # 1.14° against 1.19°; on tracked cameras no further than features (bench/RESULTS.md,
-                        # coarse-to-fine on the pose gradient only)
-  fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's
-                        # mean per-frame motion: the images cannot see either, and their drift moved the mesh out of the
-                        # hand-canonical frame (bench/RESULTS.md, "The gauge of the per-frame parameters")
+  pose_lr: 3.0e-4       # learning rate of the per-frame se(3) pose corrections
+  pose_decay: 3.0       # decoupled (AdamW) decay of the se(3) pose corrections towards 0
+  pose_start: 0.0       # fraction of iterations before which the pose corrections stay 0
+  pose_polish: 4        # Levenberg–Marquardt rounds on the pose corrections alone after the iterations (hhor.neus.pose_polish); 0: off
+  pose_polish_rays: 512  # pixels per frame and polish round, drawn near the silhouette in proportion to the image gradient
+  coarse_to_fine: features  # what the BARF weights act on: features (the field's finer levels) or gradient (the pose/motion gradient only)
+  fix_gauge: true       # after every step, project out the pose corrections' common world motion and the object's mean motion
   warmup: 0.05          # fraction of iterations (paper 5k of 100k)
   cos_anneal: 0.1       # fraction of iterations for NeuS's cos annealing
   variance_init: 0.3    # initial sharpness s = exp(10 v) = 20 (NeuS)
-  forearm: unknown      # the maps' forearm pixels (label 3): unknown, never drawn, as the forearm can hide the object;
-                        # background, the mask loss says empty there (the default before 78bfb29; vanilla's object part 0.16 points higher over three seeds:
-                        # bench/RESULTS.md, the forearm is not empty space)
-  s_end: 600.0          # floor of s rises geometrically from exp(10 variance_init) to s_end (0: s purely learned; 300 about
-                        # level, 1500 worse: bench/RESULTS.md, the sharpness floor)
+  forearm: unknown      # the maps' forearm pixels (label 3): unknown (never drawn) or background (the mask loss says empty)
+  s_end: 600.0          # floor of the sharpness s, rising geometrically from exp(10 variance_init) to this (0: s purely learned)
   s_until: 0.5          # fraction of iterations at which the floor reaches s_end
   guided_weighting: silhouette  # guided sampling: weight rays by uniform/guided class share in the mask+semantic losses (none: plain means, all: colour too)
-  background_band: 0.04  # guided sampling draws background rays within this fraction of min(H, W) of the hand+object silhouette
-                         # (0: anywhere); drawn anywhere, the few late background rays missed the finger-object gaps, which filled up
+  background_band: 0.04  # guided sampling draws background rays within this fraction of min(H, W) of the silhouette (0: anywhere)
   weight_mask: 5.0
   weight_eikonal: 0.1
   weight_semantic: 0.1
   weight_deformation: 10.0
-  deformation_model: object_rigid  # object_rigid: one rigid motion of the object per frame, gated by the semantic head's
-                         # object probability (hhor.neus.deformation); field: the paper's per-point SE(3) field.
-                         # object_rigid gave the lower table1 Chamfer (14 objects, 0.0158 vs 0.0179; bench/RESULTS.md)
+  deformation_model: object_rigid  # object_rigid (one gated rigid motion of the object per frame) or field (the paper's SE(3) field)
   deformation_anneal: true  # deformation field encoding goes coarse-to-fine over the first half (Nerfies windowed encoding)
-  gate_resolution: 64   # object_rigid: the gate (the semantic head's object probability) is read from a lattice of 64^3
-                        # vertices over the bounding cube, re-tabulated every gate_every iterations; 0: the head at every
-                        # point of every warp (slower)
+  gate_resolution: 64   # object_rigid: the gate (head's object probability) read from a lattice of this many vertices per axis; 0: the head itself
   gate_every: 50
   holdout_every: 10     # frames i % 10 == 5 are never trained on
   train_interpolated: false  # tracked cameras: also train on (and score) frames whose camera was interpolated (no hand found)
@@ -160,8 +135,7 @@ neus:
 
 post:
   min_component_fraction: 0.1  # split: keep components with >= this fraction of the largest's area (drops floaters)
-  fill_method: fair         # fill: fair (close each hole, refine the patch, fair it to a thin-plate surface) or
-                            # poisson (screened Poisson of the whole object; its fills bulged: bench/RESULTS.md)
+  fill_method: fair         # fill: fair (close each hole, refine the patch, fair it to a thin-plate surface) or poisson
   fair_rings: 2             # fill (fair): rings of input vertices around each patch faired with it (the ragged hand/object border)
   sample_points: 100000     # fill (poisson): oriented surface samples (outward face normals) fed to screened Poisson
   poisson_depth: 8          # fill (poisson): Poisson octree depth

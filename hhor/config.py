@@ -122,7 +122,7 @@ class NeusConfig:
     eikonal_fraction: float = 0.25
     lr: float = 1.0e-3
     grid_lr: float = 1.0e-2
-    pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (bench/RESULTS.md)
+    pose_lr: float = 3.0e-4  # 1e-3 refined exact or tracked cameras into a worse object (docs/results/neus.md)
     pose_decay: float = 3.0  # decoupled decay of the se(3) corrections towards 0 (AdamW; bounds Adam's random walk)
     pose_start: float = 0.0  # fraction of iterations before which the corrections stay 0 (lr 0; Adam's moments still accumulate)
     pose_polish: int = 4  # Levenberg–Marquardt rounds on the pose corrections alone against the frozen scene, after the iterations
@@ -173,7 +173,7 @@ class MasksConfig:
     weak_threshold: float = 0.06  # any change above this is foreground next to confident foreground ...
     grow_px: int = 80  # ... within this many pixels of it ...
     near_hand: float = 0.4  # ... and within this fraction of the hand's image size of the hand prior
-    texture_ncc: float = 0.85  # a textured patch that correlates this well with the background is background (0.6 took object parts: README)
+    texture_ncc: float = 0.85  # a textured patch that correlates this well with the background is background (0.6 took object parts: docs/results/masks.md)
     min_blob: float = 0.001  # connected components smaller than this fraction of the image are dropped
     max_changed_fraction: float = 0.6  # more changed pixels than this in most frames: background does not match
     colour_bins: int = 48  # chromaticity bins per axis of the per-video hand/object colour models ...

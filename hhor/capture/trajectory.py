@@ -46,7 +46,7 @@ def slip_transforms(times_s: np.ndarray, duration_s: float, slip_mm: float, slip
     phases, less its mean over ``times_s``, scaled so its peak magnitude over the clip is ``slip_mm`` millimetres /
     ``slip_deg`` degrees. The mean makes the grasp pose (where ``gt_mesh.ply`` is) the object's mean pose over the
     clip, which is where one static reconstruction puts it: 0.5–2 cycles do not average to zero, and without the
-    mean taken out the grasp was 0.3–0.5 mm and 0.47° from the mean pose (bench/RESULTS.md, *The metric re-scored*).
+    mean taken out the grasp was 0.3–0.5 mm and 0.47° from the mean pose (docs/results/neus.md, *The metric re-scored*).
 
     Returns:
         (T, 4, 4) transforms applied in the object's grasp frame (object -> object'), identity for zero slip.

@@ -21,7 +21,7 @@ front of the static camera, so image features on the foreground constrain the re
    w = ``feature_anchor_weight`` × :data:`ANCHOR_BOOST` (relaxed along with s_f). The hand term fixes the gauge
    (the hand's frame and size); the features fix the relative motion.
 
-Measured on the rendered captures (``bench/bench_hand_fit.py``): see the README. Features cannot tell the
+Measured on the rendered captures (``bench/bench_hand_fit.py``): see docs/results/hand.md. Features cannot tell the
 cameras apart on their own: on a small, far object (a 7 cm orange at 46 cm) two views carry the bas-relief
 ambiguity, so the hand term stays necessary.
 """

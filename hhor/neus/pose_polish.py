@@ -1,10 +1,10 @@
 """Pose polish: Levenberg–Marquardt on each trained frame's se(3) correction against the frozen scene.
 
-Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (bench/RESULTS.md, camera
-step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which
+Trained jointly, the scene takes up part of each frame's pose error and the corrections stall (docs/results/neus.md,
+camera step). Against the frozen scene each frame's correction is its own 6-parameter least-squares problem, which
 Gauss–Newton rounds solve from hundreds of rays of the frame at once; Adam's steps on it see about ten rays per
 frame each (on the 3° bench 12 rounds ended below 600 Adam steps on 3 of 4 objects, level on the fourth:
-bench/RESULTS.md).
+docs/results/neus.md).
 One round (:meth:`PosePolish.round`):
 
 1. draws ``rays_per_frame`` pixels of each trained frame from its foreground and a band of background around the

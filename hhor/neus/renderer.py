@@ -70,7 +70,7 @@ class NeuSRenderer(nn.Module):
     def inv_s(self) -> torch.Tensor:
         """Sharpness ``s = max(exp(10·v), s_floor)``: learned, but never below the scheduled floor. At the default
         schedule the floor stays above ``exp(10·v)``, so ``v`` gets no gradient after the first step and ``s`` is
-        the schedule (bench/RESULTS.md, the sharpness floor)."""
+        the schedule (docs/results/neus.md, the sharpness floor)."""
         return torch.exp(self.variance * 10.0).clamp(min=max(1e-6, float(self.s_floor)), max=1e6)
 
     @torch.no_grad()
@@ -87,8 +87,8 @@ class NeuSRenderer(nn.Module):
         """Evaluate :meth:`object_probability` on the ``G = gate_resolution`` lattice of vertices spanning [−1, 1]³
         into ``gate_volume`` (1, 1, G, G, G), indexed [z, y, x], which :meth:`gate` then reads trilinearly. The
         trainer re-tabulates it every ``neus.gate_every`` iterations. Evaluating the head at every point of every
-        warp instead cost a fifth of an ``ours`` training (8.8 against 7.0 CPU minutes: bench/RESULTS.md, the gate
-        on a lattice). At 64 a lattice cell (2/(G−1) of the bounding sphere's radius) is 2.6–4 mm on the bench's captures."""
+        warp instead cost a fifth of an ``ours`` training (8.8 against 7.0 CPU minutes: docs/results/neus.md, the
+        gate on a lattice). At 64 a lattice cell (2/(G−1) of the bounding sphere's radius) is 2.6–4 mm on the bench's captures."""
         device = self.variance.device
         axis = torch.linspace(-1.0, 1.0, self.gate_resolution, device=device)
         z, y, x = torch.meshgrid(axis, axis, axis, indexing="ij")

@@ -157,7 +157,7 @@ class GuidedRaySampler:
     π of the background is then the pool's share of the eligible pixels, so the π/q-weighted losses estimate
     their mean under uniform sampling of the pool and the foreground. (Giving the pool's rays the whole
     background's π instead, i.e. weighting the band about 2× on orange, gave 0.14 % more canonical Chamfer on the
-    filled object and 1.1 dB less held-out object PSNR, mean of 4 objects at the default profile: bench/RESULTS.md.)
+    filled object and 1.1 dB less held-out object PSNR, mean of 4 objects at the default profile: docs/results/neus.md.)
 
     Args:
         labels: (N, H, W) uint8 class per pixel (0 bg, 1 hand, 2 object) of the training frames.

@@ -13,7 +13,7 @@ A second deviation: the guided batches draw their background rays from a band ar
 (``neus.background_band``, a fraction of the frame's smaller side), not from all the background: the few late
 background rays otherwise rarely cross the gaps between fingers and object, and those gaps filled with surface
 (default profile, object part's Chamfer in % of the diagonal: orange 3.2 -> 2.3, mean of 4 objects 2.3 -> 2.0;
-bench/RESULTS.md). The band's rays carry the band's own π, so the weighted losses stay those of uniform sampling
+docs/results/neus.md). The band's rays carry the band's own π, so the weighted losses stay those of uniform sampling
 over it.
 
 With pose refinement, ``neus.pose_polish`` adds rounds after the joint iterations that refine the pose corrections
@@ -208,7 +208,7 @@ class Trainer:
     def polishing(self) -> bool:
         """In the pose polish: the ``neus.pose_polish`` rounds after the joint iterations, in which the scene is
         frozen and only the pose corrections move. Trained jointly, the scene takes up part of each frame's pose
-        error and the corrections stall (bench/RESULTS.md, camera step); against the frozen scene they go on
+        error and the corrections stall (docs/results/neus.md, camera step); against the frozen scene they go on
         converging."""
         return self.iteration >= self.cfg.iterations
 

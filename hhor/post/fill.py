@@ -27,7 +27,7 @@
    ``fair`` step 1 (without refinement), then the largest component is kept again.
 
 Why ``fair`` is the default: Poisson's fills bulge where the hand covered the object. On the default-profile bench
-(GT cameras; orange, bottle, cat, David; bench/RESULTS.md) 26 / 29 % of the Poisson surface of the vanilla
+(GT cameras; orange, bottle, cat, David; docs/results/neus.md) 26 / 29 % of the Poisson surface of the vanilla
 orange / cat mesh was new and lay 3.1 / 6.1 % of the diagonal from the GT (mean), and the filled object was
 farther from the GT than the split part on 5 of the 8 bench meshes.
 The faired fill (``fair_rings: 2``) gave the lower canonical Chamfer on 7 of those 8 meshes (mean 1.73 → 1.42 %)
