@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hhor.config import FramesConfig
-from hhor.video import CaptureFiles, find_capture_files, iter_frames, open_video, read_image, write_image
+from hhor.video import CaptureFiles, find_capture_files, missing_background, iter_frames, open_video, read_image, write_image
 from hhor.viz import image_grid
 
 
@@ -52,13 +52,15 @@ def extract_frames(capture_dir: str | Path, out_dir: str | Path, cfg: FramesConf
     return extract_video_frames(files.video, files.background, out_dir, cfg)
 
 
-def extract_video_frames(video: str | Path, background: str | Path, out_dir: str | Path, cfg: FramesConfig = FramesConfig()) -> dict:
+def extract_video_frames(video: str | Path, background: str | Path | None, out_dir: str | Path, cfg: FramesConfig = FramesConfig()) -> dict:
     """Extract frames of ``video`` and the ``background`` photo into ``out_dir`` (layout in the module docstring).
 
-    Raises FileNotFoundError / ValueError naming the file when the video or background is missing,
+    Raises FileNotFoundError / ValueError naming the file when the video or background is missing (None),
     unreadable, or when the background photo's size differs from the video's.
     Returns the contents of ``frames.json``.
     """
+    if background is None:
+        raise FileNotFoundError(missing_background(Path(video).parent))
     files = CaptureFiles(Path(video), Path(background))
     out_dir = Path(out_dir)
     cap, info = open_video(files.video)

@@ -30,16 +30,29 @@ def find_capture_files(capture_dir: str | Path) -> CaptureFiles:
     capture_dir = Path(capture_dir)
     if not capture_dir.is_dir():
         raise FileNotFoundError(f"capture directory {capture_dir} does not exist")
-    video = next((capture_dir / n for n in VIDEO_NAMES if (capture_dir / n).is_file()), None)
+    video = find_video(capture_dir)
     if video is None:
         raise FileNotFoundError(f"no video in {capture_dir}: expected one of {', '.join(VIDEO_NAMES)}")
-    bg = next((capture_dir / n for n in BACKGROUND_NAMES if (capture_dir / n).is_file()), None)
+    bg = find_background(capture_dir)
     if bg is None:
-        raise FileNotFoundError(
-            f"no background photo in {capture_dir}: expected one of {', '.join(BACKGROUND_NAMES)} "
-            "(a photo of the empty scene taken from the same camera position)"
-        )
+        raise FileNotFoundError(missing_background(capture_dir))
     return CaptureFiles(video, bg)
+
+
+def find_video(capture_dir: str | Path) -> Path | None:
+    """The video of a capture (``video.mp4|MOV``), or None when it has none."""
+    return next((Path(capture_dir) / n for n in VIDEO_NAMES if (Path(capture_dir) / n).is_file()), None)
+
+
+def find_background(capture_dir: str | Path) -> Path | None:
+    """The empty-background photo of a capture (``bg.jpg|png``), or None when it has none."""
+    return next((Path(capture_dir) / n for n in BACKGROUND_NAMES if (Path(capture_dir) / n).is_file()), None)
+
+
+def missing_background(capture_dir: str | Path) -> str:
+    """The error message for a capture without a background photo."""
+    return (f"no background photo in {capture_dir}: expected one of {', '.join(BACKGROUND_NAMES)} "
+            "(a photo of the empty scene taken from the same camera position)")
 
 
 def find_gt_mesh(capture_dir: str | Path) -> Path | None:

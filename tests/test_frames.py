@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hhor.config import FramesConfig
-from hhor.frames import extract_frames, load_frames, select_frame_indices
+from hhor.frames import extract_frames, extract_video_frames, load_frames, select_frame_indices
 from hhor.video import VideoWriter, write_image
 
 W, H = 96, 64
@@ -60,6 +60,9 @@ def test_missing_background(capture, tmp_path):
     (capture / "bg.png").unlink()
     with pytest.raises(FileNotFoundError, match=r"no background photo in .*cap"):
         extract_frames(capture, tmp_path / "f")
+    with pytest.raises(FileNotFoundError, match=r"no background photo in .*cap.*bg.jpg"):  # the workflow's call
+        extract_video_frames(capture / "video.mp4", None, tmp_path / "f")
+    assert not (tmp_path / "f").exists()
 
 
 def test_background_of_another_size(capture, tmp_path):

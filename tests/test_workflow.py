@@ -144,11 +144,11 @@ def test_real_capture_runs_the_method_and_has_no_oracle(workdir, tmp_path):
     (cap / "bg.png").write_bytes(b"")
     (workdir / "mine.tsv").write_text(f"id\tname\tsubset\thas_gt\tsource\nmug\tMug\tdaily\tfalse\t{cap}\n")
     (workdir / "mine.yaml").write_text(yaml.safe_dump({"dataset": {"objects": "mine.tsv", "only": []}}))
-    cmd = [str(SNAKEMAKE), "-n", "-s", str(ROOT / "Snakefile"), "--configfile", "mine.yaml"]
-    run = subprocess.run(cmd + ["results/mug/neus/ours/mesh.ply"], cwd=workdir, capture_output=True, text=True)
+    cmd = lambda target: [str(SNAKEMAKE), target, "-n", "-s", str(ROOT / "Snakefile"), "--configfile", "mine.yaml"]  # noqa: E731
+    run = subprocess.run(cmd("results/mug/neus/ours/mesh.ply"), cwd=workdir, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert "fit_hand" in run.stdout and "make_masks" in run.stdout
-    run = subprocess.run(cmd + ["results/oracle/mug/neus/ours/mesh.ply"], cwd=workdir, capture_output=True, text=True)
+    run = subprocess.run(cmd("results/oracle/mug/neus/ours/mesh.ply"), cwd=workdir, capture_output=True, text=True)
     out = run.stdout + run.stderr
     assert run.returncode != 0 and "real capture" in out and "neus.cameras: groundtruth" in out, out[-2000:]
 

@@ -2,10 +2,12 @@
 import re
 from pathlib import Path
 
+from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from hhor.dataset import is_synthetic, load_objects_sheet, object_section
 from hhor.trees import METHOD_TREE, ORACLE_TREE, oracle_overlay, refuse_groundtruth_inputs
+from hhor.video import VIDEO_NAMES, find_background, find_video
 
 
 validate(config, schema="../schemas/config.schema.yaml")
@@ -38,14 +40,16 @@ def capture_dir(obj):
 
 
 def capture_inputs(wildcards):
-    """Video and background of an object; synthetic ones are produced by synthesize_capture."""
+    """Video and background of an object; synthetic ones are produced by synthesize_capture. A capture without a
+    background photo fails in its own extract_frames job (naming what is missing), not while the DAG is built."""
+    root = capture_dir(wildcards.obj)
     if is_synthetic(SHEET.loc[wildcards.obj, "source"]):
-        root = capture_dir(wildcards.obj)
         return {"video": f"{root}/video.mp4", "bg": f"{root}/bg.png"}
-    from hhor.video import find_capture_files
-
-    files = find_capture_files(capture_dir(wildcards.obj))
-    return {"video": str(files.video), "bg": str(files.background)}
+    video = find_video(root)
+    if video is None:
+        raise FileNotFoundError(f"object {wildcards.obj!r}: no video in {root}: expected one of {', '.join(VIDEO_NAMES)}")
+    background = find_background(root)
+    return {"video": str(video)} | ({"bg": str(background)} if background is not None else {})
 
 
 # Result trees. results/ is the method: every stage from the video alone (tracked cameras, estimated maps). The
@@ -53,6 +57,27 @@ def capture_inputs(wildcards):
 # ground-truth cameras and maps), so both tables can be built side by side.
 ORACLE_PROFILE = Path(workflow.basedir) / "config" / "profiles" / "oracle.yaml"
 TREES = {METHOD_TREE: {}, ORACLE_TREE: oracle_overlay(ORACLE_PROFILE)}
+
+
+def _validate_objects():
+    """Each object's config in each tree (the sheet's overrides, the tree's overlay) against the schema, whose
+    ranges the typed config does not check: ``neus.iterations=-5`` in a row stops here, naming the object."""
+    sections = [k for k in config if isinstance(config[k], dict)]
+    for tree, overlay in TREES.items():
+        for obj in SHEET.index:
+            if not overlay and not SHEET.loc[obj, "overrides"]:
+                continue  # config.yaml itself is validated above
+            merged = {**config, **{name: object_section(config, SHEET, obj, name, overlay) for name in sections}}
+            try:
+                validate(merged, schema="../schemas/config.schema.yaml")
+            except WorkflowError as err:
+                where = f"object {obj!r}'s overrides in {config['dataset']['objects']}" if SHEET.loc[obj, "overrides"] else ORACLE_PROFILE
+                cause = err.__context__  # jsonschema's ValidationError: where and what
+                what = f"{'.'.join(map(str, cause.path))}: {cause.message}" if hasattr(cause, "path") else str(err)
+                raise ValueError(f"{where} ({tree}/): {what}") from None
+
+
+_validate_objects()
 
 
 wildcard_constraints:

@@ -1,6 +1,7 @@
-"""Ground truth enters only the scoring rules: the Snakemake DAG of the default tables (the method, results/) has
-no non-scoring job that reads a synthetic capture's gt/ or gt_mesh.ply, and a ground-truth input asked of the
-method's tree is refused; the oracle tree (results/oracle/) is where NeuS may train on ground truth."""
+"""The Snakemake DAG, by dry runs. Ground truth enters only the scoring rules: the DAG of the default tables (the
+method, results/) has no non-scoring job that reads a synthetic capture's gt/ or gt_mesh.ply, and a ground-truth
+input asked of the method's tree is refused; the oracle tree (results/oracle/) is where NeuS may train on ground
+truth. Per-object overrides are range-checked like config.yaml."""
 
 import re
 import shutil
@@ -89,3 +90,35 @@ def test_a_groundtruth_input_in_the_method_tree_is_refused(work, setting):
 def test_the_oracle_profile_is_not_a_configfile(work):
     run = _dry_run(work, "results/table1.csv", configs=(str(ROOT / "config/profiles/oracle.yaml"),))
     assert run.returncode != 0 and "neus.cameras: groundtruth" in run.stdout + run.stderr
+
+
+@pytest.mark.parametrize("override, message", [("neus.iterations=-5", "neus.iterations: -5 is less than the minimum of 1"),
+                                               ("neus.batch_rays=0", "neus.batch_rays: 0 is less than the minimum of 1")])
+def test_override_values_are_range_checked(tmp_path, override, message):
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    sheet = tmp_path / "config" / "objects.tsv"
+    lines = sheet.read_text().splitlines()
+    lines = [line + ("\toverrides" if i == 0 else f"\t{override}" if line.startswith("ycb_orange\t") else "\t")
+             for i, line in enumerate(lines)]
+    sheet.write_text("\n".join(lines) + "\n")
+    run = _dry_run(tmp_path, "results/ycb_lemon/neus/ours/mesh.ply")
+    out = run.stdout + run.stderr
+    assert run.returncode != 0 and "object 'ycb_orange'" in out and message in out, out[-2000:]
+
+
+def test_a_capture_without_background_photo_fails_in_its_own_job_not_the_dag(tmp_path):
+    """The DAG of two real captures builds although one lacks bg.*: that capture's extract_frames job will fail
+    (hhor.frames.extract_video_frames, tested in test_frames), the other object's jobs run (-k)."""
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    rows = []
+    for name, files in (("mug", ("video.mp4", "bg.png")), ("cup", ("video.mp4",))):
+        (tmp_path / name).mkdir()
+        for f in files:
+            (tmp_path / name / f).write_bytes(b"")  # only located in a dry run, never read
+        rows.append(f"{name}\t{name}\tdaily\tfalse\t{tmp_path / name}")
+    (tmp_path / "mine.tsv").write_text("id\tname\tsubset\thas_gt\tsource\n" + "\n".join(rows) + "\n")
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"dataset": {"objects": "mine.tsv", "only": []}}))
+    run = _dry_run(tmp_path, "results/mug/frames", "results/cup/frames", configs=("mine.yaml",))
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    frames = {tuple(inputs) for rule, inputs in _jobs(run.stdout) if rule == "extract_frames"}
+    assert frames == {(str(tmp_path / "mug" / "video.mp4"), str(tmp_path / "mug" / "bg.png")), (str(tmp_path / "cup" / "video.mp4"),)}
