@@ -1,7 +1,8 @@
 """NeuS training loop: variants, optimiser and schedules, checkpoint/resume, held-out renders.
 
 Variants (paper ablation): ``vanilla`` NeuS on the given cameras; ``camera`` + per-frame pose refinement (BARF
-annealing); ``deformation`` + deformation field; ``ours`` + both and semantics-guided ray sampling. The semantic
+annealing); ``deformation`` + deformation (``neus.deformation_model``); ``deformation_field`` the same with the
+paper's per-point SE(3) field whatever the config says; ``ours`` + both and semantics-guided ray sampling. The semantic
 head is trained in every variant (the mesh split needs it); only ``ours`` guides the ray sampling with it.
 
 Deviation from the paper's release: with guided sampling the release averaged every loss over the guided batch,
@@ -61,15 +62,22 @@ from hhor.viz import image_grid
 
 @dataclass(frozen=True)
 class Variant:
+    """What a variant adds to NeuS; ``deformation_model`` (``field`` or ``object_rigid``) overrides the config's
+    ``neus.deformation_model`` (None: the config's)."""
+
     pose_refinement: bool
     deformation: bool
     guided_sampling: bool
+    deformation_model: str | None = None
 
 
 VARIANTS = {
     "vanilla": Variant(False, False, False),
     "camera": Variant(True, False, False),
     "deformation": Variant(True, True, False),
+    # the deformation variant with the paper's per-point SE(3) field whatever neus.deformation_model says, so the
+    # ablation can show the field beside the default gated rigid object motion
+    "deformation_field": Variant(True, True, False, deformation_model="field"),
     "ours": Variant(True, True, True),
 }
 
@@ -150,6 +158,8 @@ class Trainer:
         if variant not in VARIANTS:
             raise ValueError(f"unknown NeuS variant {variant!r}; known: {', '.join(VARIANTS)}")
         torch.manual_seed(cfg.seed)
+        if VARIANTS[variant].deformation_model is not None:  # the variant's model, in everything recorded too
+            cfg = replace(cfg, deformation_model=VARIANTS[variant].deformation_model)
         self.scene, self.cfg, self.variant_name, self.variant = scene, cfg, variant, VARIANTS[variant]
         self.out_dir = Path(out_dir)
         self.device = pick_device(cfg.device)
