@@ -135,18 +135,20 @@ def mesh_from_checkpoint(checkpoint: str | Path, out_path: str | Path, cfg, fram
                          cameras: str | Path | None = None) -> trimesh.Trimesh:
     """Mesh (PLY, metres, hand-canonical frame) of a ``train_neus`` checkpoint at ``cfg.mesh_resolution``.
 
-    With ``cfg.mesh_labels == "views"`` vertices are labelled by the training frames' semantic maps (``frames_dir``
-    and ``semantics`` as given to training, seen through the variant's refined ``cameras``: the ``cameras.npz``
-    that ``train_neus`` writes beside the checkpoint unless given); ``"head"`` uses the semantic head alone.
+    The model is restored alone (:func:`~hhor.neus.checkpoint.load_model`, on the CPU), with the settings it was
+    trained with. With ``cfg.mesh_labels == "views"`` vertices are labelled by the training frames' semantic maps
+    (``frames_dir`` and ``semantics`` as given to training, seen through the variant's refined ``cameras``: the
+    ``cameras.npz`` that ``train_neus`` writes beside the checkpoint unless given; the frames held out as in
+    training); ``"head"`` uses the semantic head alone.
     """
+    from hhor.neus.checkpoint import load_model
     from hhor.neus.data import load_training_views
-    from hhor.neus.trainer import build_trainer
 
+    trained = load_model(checkpoint, "cpu", cfg)
     views = None
     if cfg.mesh_labels == "views":
         if frames_dir is None or semantics is None:
             raise ValueError("neus.mesh_labels 'views' needs the frames and semantic maps the variant was trained on")
         cameras = Path(checkpoint).parent / "cameras.npz" if cameras is None else cameras
-        views = load_training_views(frames_dir, cameras, semantics, cfg.holdout_every)
-    trainer = build_trainer(checkpoint, cfg)
-    return extract_mesh(trainer.model, trainer.scene.scale_mat, cfg.mesh_resolution, out_path, views=views)
+        views = load_training_views(frames_dir, cameras, semantics, trained.config.holdout_every, trained.config.train_interpolated)
+    return extract_mesh(trained.renderer, trained.scale_mat, cfg.mesh_resolution, out_path, views=views)

@@ -21,18 +21,22 @@ With pose refinement, ``neus.pose_polish`` adds rounds after the joint iteration
 alone against the frozen scene, by Levenberg–Marquardt (:mod:`hhor.neus.pose_polish`, :meth:`Trainer.polish_step`).
 
 Outputs in ``out_dir``: ``cameras.npz`` (refined K, w2c in metres), ``holdout.jpg`` (held-out renders next to the
-input), ``metrics.json``, and last ``checkpoint.pt`` (model, optimiser, sampler state, iteration). While training, the
-state goes every ``checkpoint_every`` iterations and at the end into ``resume.pt`` instead, which is not a rule
-output: Snakemake deletes a job's outputs before it runs the job again, so a killed ``train_neus`` job resumes
-where it stopped only from a file it does not know of. ``write_outputs`` turns it into ``checkpoint.pt``.
-Both record the settings that shape the training and a digest of the scene (:func:`training_fingerprint`). A
-``resume.pt`` of other settings or another scene is stale (the job reruns because they changed) and is dropped,
-so the training starts afresh; a finished ``checkpoint.pt`` of other settings is an error, not a result to reuse.
+input), ``metrics.json``, and last ``checkpoint.pt``, the finished training in compact form (model weights, pose
+corrections, gate, config: :mod:`hhor.neus.checkpoint`, read by :func:`~hhor.neus.checkpoint.load_model`). While
+training, the whole resumable state (with the optimiser's moments, the sampler and RNG states and the running
+totals of time and losses) goes every ``checkpoint_every`` iterations and at the end into ``resume.pt`` instead,
+which is not a rule output: Snakemake deletes a job's outputs before it runs the job again, so a killed
+``train_neus`` job resumes where it stopped only from a file it does not know of. ``write_outputs`` turns it into
+``checkpoint.pt`` and deletes it only once every output is written, so a job that fails in ``write_outputs`` reruns
+them without training again. Both record the settings that shape the training and a digest of the scene
+(:func:`training_fingerprint`). A ``resume.pt`` of other settings or another scene is stale (the job reruns because
+they changed) and is dropped, so the training starts afresh; a finished ``checkpoint.pt`` of other settings is an
+error, not a result to reuse. ``metrics.json`` carries the totals of the whole training (time, iterations, mean
+losses), also when it ran in several segments (``resumed_at``).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -48,6 +52,8 @@ from tqdm import tqdm
 from hhor.config import NeusConfig
 from hhor.labels import OBJECT
 from hhor.neus import losses
+from hhor.neus.checkpoint import (CHECKPOINT_FILE, RESUME_FILE, compact_state, fingerprint_differences, save_atomic, saved_config,
+                                  training_fingerprint)
 from hhor.neus.data import Scene, load_scene, pixel_rays, sphere_footprint
 from hhor.neus.deformation import ObjectMotion, make_deformation
 from hhor.neus.fields import make_field
@@ -81,35 +87,18 @@ VARIANTS = {
     "ours": Variant(True, True, True),
 }
 
+OUTPUTS = ("cameras.npz", "holdout.jpg", "metrics.json", CHECKPOINT_FILE)  # Trainer.write_outputs's files (rule train_neus)
 
-RESUME_FILE = "resume.pt"  # the state of an unfinished training, beside the outputs (module doc)
-
-# settings that do not change what the training computes: how often it is saved, how it is rendered, meshed and
-# run, and the pose polish, which runs after the joint iterations (a finished training may go on into it)
-NOT_TRAINING = frozenset({"checkpoint_every", "render_scale", "mesh_resolution", "mesh_labels", "device", "pose_polish",
-                          "pose_polish_rays"})
+# losses summed over the whole training for metrics.json's mean_losses (the step's terms; psnr etc. are not losses)
+LOSS_TERMS = ("loss", "color", "mask", "eikonal", "semantic", "deformation")
 
 
-def training_fingerprint(cfg: NeusConfig, scene: Scene) -> dict:
-    """What a saved training was trained with: ``settings`` (the ``neus`` config without :data:`NOT_TRAINING`) and
-    ``scene``, a BLAKE2 digest of the scene's images, labels, forearm pixels, cameras, normalisation and frame split."""
-    digest = hashlib.blake2b(digest_size=16)
-    forearm = () if scene.forearm is None else (scene.forearm,)
-    for array in (scene.images, scene.labels, *forearm, scene.K, scene.c2w, scene.scale_mat, scene.train_ids, scene.holdout_ids):
-        array = array.numpy() if isinstance(array, torch.Tensor) else np.asarray(array)
-        digest.update(str((array.dtype, array.shape)).encode())
-        digest.update(np.ascontiguousarray(array).tobytes())
-    return {"settings": {k: v for k, v in asdict(cfg).items() if k not in NOT_TRAINING}, "scene": digest.hexdigest()}
-
-
-def fingerprint_differences(saved: dict, current: dict) -> list[str]:
-    """What differs between two :func:`training_fingerprint` s, one phrase each (``neus.lr 0.001 -> 0.002``)."""
-    keys = sorted(set(saved["settings"]) | set(current["settings"]))
-    out = [f"neus.{k} {saved['settings'].get(k, '(unset)')} -> {current['settings'].get(k, '(unset)')}" for k in keys
-           if saved["settings"].get(k) != current["settings"].get(k)]
-    if saved["scene"] != current["scene"]:
-        out.append("the scene (frames, cameras or semantic maps)")
-    return out
+def new_totals() -> dict:
+    """Running totals of a training, kept in the resumable state so a resumed training reports the whole of it:
+    ``seconds`` of training, ``timed_iterations`` (the iterations ``train`` ran in that time), ``steps`` and
+    ``loss_sums`` over the joint iterations, ``last`` (the latest step's and polish round's figures) and
+    ``resumed_at`` (the iterations at which the training went on from a saved state)."""
+    return {"seconds": 0.0, "timed_iterations": 0, "steps": 0, "loss_sums": {}, "last": {}, "resumed_at": []}
 
 
 def pick_device(name: str) -> torch.device:
@@ -204,6 +193,7 @@ class Trainer:
             self.pose_polish = PosePolish(scene, cfg.pose_polish_rays, self.polish_iterations, cfg.seed, eligible=eligible)
         self.sampler = GuidedRaySampler(train_labels, cfg.iterations, seed=cfg.seed, eligible=eligible, background_pool=pool, **start_end)
         self.iteration = 0
+        self.totals = new_totals()
         self.fingerprint = training_fingerprint(cfg, scene)
         self.c2w = scene.c2w.to(self.device)
         self.K = scene.K.to(self.device)
@@ -307,6 +297,12 @@ class Trainer:
         stats["psnr"] = psnr(out["rgb"][mask[:, 0] > 0], rgb[mask[:, 0] > 0]) if mask.sum() > 0 else float("nan")
         stats["s"] = float(self.model.inv_s().detach())
         stats["kept"] = out["kept"] / max(out["weights"].numel(), 1)  # fraction of samples rendered with gradients
+        sums = self.totals["loss_sums"]
+        for k in LOSS_TERMS:
+            if k in stats:
+                sums[k] = sums.get(k, 0.0) + stats[k]
+        self.totals["steps"] += 1
+        self.totals["last"] = {**self.totals["last"], **stats}
         return stats
 
     def polish_step(self) -> dict[str, float]:
@@ -328,7 +324,9 @@ class Trainer:
         finally:
             self.model.requires_grad_(True)
         self.iteration += 1
-        return {"polish_kept": stats["kept"], "polish_cost": stats["cost"]}
+        stats = {"polish_kept": stats["kept"], "polish_cost": stats["cost"]}
+        self.totals["last"] = {**self.totals["last"], **stats}
+        return stats
 
     def _fix_gauge(self) -> None:
         """Keep the reconstruction in the cameras' frame: the images cannot see a world motion common to all pose
@@ -343,13 +341,15 @@ class Trainer:
     def train(self, iterations: int | None = None, progress_bar: bool = True) -> dict:
         """Train up to ``iterations`` (default: all, the pose polish's included), saving into ``out_dir/resume.pt``, and
         resuming (:meth:`_resume`) when this trainer has not trained yet (a trainer called again goes on from its own
-        state, not a reload of its save)."""
+        state, not a reload of its save). Returns :meth:`summary`: the totals of the whole training, also of the
+        segments before a resume."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.iteration == 0:
             self._resume()
         ckpt = self.out_dir / RESUME_FILE
         target = self.total_iterations if iterations is None else iterations
-        start, t0, stats = self.iteration, time.perf_counter(), {}
+        start, stats = self.iteration, {}
+        mark, counted = time.perf_counter(), self.iteration  # from here, time and iterations not yet in the totals
         # into a log file (not a terminal) a line every 30 s instead of a redraw per iteration
         interactive = sys.stderr.isatty()
         bar = tqdm(total=target, initial=start, desc=f"neus {self.variant_name}", unit="it", disable=not progress_bar,
@@ -363,22 +363,36 @@ class Trainer:
                 bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", refresh=False)  # drawn at update's pace
             bar.update(1)
             if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == target or self.polishing():
+                now = time.perf_counter()  # the totals saved cover the training up to this save
+                self.totals["seconds"] += now - mark
+                self.totals["timed_iterations"] += self.iteration - counted
+                mark, counted = now, self.iteration
                 self.save(ckpt)
-        bar.close()
-        elapsed = time.perf_counter() - t0
-        return {"iterations": self.iteration, "seconds": elapsed, "it_per_s": (self.iteration - start) / max(elapsed, 1e-9), **stats}
+        bar.close()  # the target iteration was saved: the totals cover all but that last save
+        return self.summary()
+
+    def summary(self) -> dict:
+        """The totals of the training so far: ``iterations`` (the iteration reached), ``seconds`` of training and
+        ``it_per_s`` over all its segments, ``resumed_at`` (iterations it went on from a saved state at),
+        ``mean_losses`` (each loss term's mean over the joint iterations), and the latest step's figures (``loss``,
+        ``psnr``, ``s``, ..., the pose polish's ``polish_cost``, ``polish_kept``)."""
+        t = self.totals
+        return {**t["last"], "iterations": self.iteration, "seconds": t["seconds"],
+                "it_per_s": t["timed_iterations"] / t["seconds"] if t["seconds"] > 0 else None,
+                "resumed_at": list(t["resumed_at"]), "mean_losses": {k: v / t["steps"] for k, v in t["loss_sums"].items()}}
 
     def _resume(self) -> None:
         """Load the newest saved state of this training: ``resume.pt`` (unfinished) if it matches this trainer's
         :func:`training_fingerprint` (else it is stale: deleted, with a note on stderr), then ``checkpoint.pt``
         (finished; a mismatch raises). Checkpoints from before the fingerprint load unchecked."""
         current = self.fingerprint
-        partial, final = self.out_dir / RESUME_FILE, self.out_dir / "checkpoint.pt"
+        partial, final = self.out_dir / RESUME_FILE, self.out_dir / CHECKPOINT_FILE
         if partial.is_file():
             state = torch.load(partial, map_location=self.device, weights_only=False)
             differences = fingerprint_differences(state["fingerprint"], current)
             if not differences:
                 self.load_state(state, partial)
+                self._note_resume(partial)
                 return
             print(f"NeuS {self.variant_name}: {partial} was trained with other settings ({'; '.join(differences)}): "
                   f"deleted, training afresh", file=sys.stderr)
@@ -390,23 +404,34 @@ class Trainer:
                 raise ValueError(f"checkpoint {final} was trained with other settings ({'; '.join(differences)}): delete it "
                                  f"to train afresh, or set them back")
             self.load_state(state, final)
+            self._note_resume(final)
+
+    def _note_resume(self, path: Path) -> None:
+        """Say on stderr (the stage's log) where a training goes on from, and count it in the totals."""
+        print(f"NeuS {self.variant_name}: resumed at iteration {self.iteration} of {self.total_iterations} from {path}",
+              file=sys.stderr)
+        self.totals["resumed_at"].append(self.iteration)
 
     # ----------------------------------------------------------------- state
     def state_dict(self) -> dict:
+        """The whole resumable state (``resume.pt``); :func:`~hhor.neus.checkpoint.compact_state` makes the finished
+        ``checkpoint.pt`` of it."""
         return {"model": self.model.state_dict(), "poses": None if self.poses is None else self.poses.state_dict(),
                 "optimizer": self.optimizer.state_dict(), "sampler": self.sampler.state_dict(), "iteration": self.iteration,
                 "variant": self.variant_name, "backend": self.cfg.backend, "scale_mat": self.scene.scale_mat,
                 "grid_resolution": self.cfg.grid_resolution, "deformation_model": self.cfg.deformation_model,
                 "pose_polish": None if self.pose_polish is None else self.pose_polish.state_dict(),
-                "gate_volume": self.model.gate_volume, "fingerprint": self.fingerprint, "torch_rng": torch.get_rng_state(),
+                "gate_volume": self.model.gate_volume, "fingerprint": self.fingerprint, "config": asdict(self.cfg),
+                "totals": self.totals, "torch_rng": torch.get_rng_state(),
                 "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None}
 
     def save(self, path: str | Path) -> None:
-        """Atomic checkpoint write (temporary file, then rename)."""
-        path = Path(path)
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        tmp.replace(path)
+        """Atomic write of the resumable :meth:`state_dict` (temporary file, then rename)."""
+        save_atomic(self.state_dict(), path)
+
+    def save_checkpoint(self, path: str | Path) -> None:
+        """Atomic write of the compact finished-training checkpoint (:func:`~hhor.neus.checkpoint.compact_state`)."""
+        save_atomic(compact_state(self.state_dict()), path)
 
     def load(self, path: str | Path) -> None:
         self.load_state(torch.load(path, map_location=self.device, weights_only=False), path)
@@ -423,16 +448,22 @@ class Trainer:
         if self.model.deformation is not None and model != self.cfg.deformation_model:
             raise ValueError(f"checkpoint {path} has deformation model {model!r}, the config says neus.deformation_model "
                              f"{self.cfg.deformation_model!r}: delete the checkpoint to train afresh, or set it back")
-        self.model.load_state_dict(state["model"])
+        if "optimizer" not in state and int(state["iteration"]) < self.cfg.iterations:  # compact: nothing to go on with
+            raise ValueError(f"checkpoint {path} is a finished training's (no optimiser state) at iteration {state['iteration']}, "
+                             f"short of neus.iterations {self.cfg.iterations}: delete it to train afresh")
+        self.model.load_state_dict(state["model"])  # a compact checkpoint's float16 tables are cast to float32
         gate = state.get("gate_volume")  # tabulated by this state's semantic head (None: tabulated when first needed)
         self.model.gate_volume = gate.to(self.device) if gate is not None and self.cfg.gate_resolution == gate.shape[-1] else None
         if self.poses is not None:
             self.poses.load_state_dict(state["poses"])
-        self.optimizer.load_state_dict(state["optimizer"])  # its learning rates and decays: set by _set_schedules
-        self.sampler.load_state_dict(state["sampler"])
+        if "optimizer" in state:  # the compact checkpoint has neither: a finished training only goes on into the polish
+            self.optimizer.load_state_dict(state["optimizer"])  # its learning rates and decays: set by _set_schedules
+            self.sampler.load_state_dict(state["sampler"])
         if self.pose_polish is not None and state.get("pose_polish") is not None:
             self.pose_polish.load_state_dict(state["pose_polish"])
         self.iteration = int(state["iteration"])
+        saved = state.get("totals")  # older states: none (the totals start at the resume)
+        self.totals = {**new_totals(), **saved, "resumed_at": list(saved.get("resumed_at", []))} if saved else new_totals()
         if "torch_rng" in state:  # the sample jitter and the eikonal and divergence subsets draw on it: a resumed run
             torch.set_rng_state(state["torch_rng"].cpu())  # goes on with the draws of an uninterrupted one
         if state.get("cuda_rng") is not None and self.device.type == "cuda":
@@ -487,9 +518,14 @@ class Trainer:
     def write_outputs(self, train_stats: dict) -> dict:
         """``cameras.npz``, ``holdout.jpg`` and ``metrics.json``: held-out PSNR over the object+hand pixels
         (``holdout_psnr_fg``, labels > 0) and over the object pixels (``holdout_psnr_object``, label 2), each the
-        mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none).
-        Held-out frames are rendered, and their cameras written, with :meth:`fill_untrained_frames`. Then, last,
-        ``checkpoint.pt`` with the state these came from, and ``resume.pt`` goes."""
+        mean over held-out frames of the per-frame PSNR (frames without such pixels are left out; None if none),
+        and ``train_stats`` (:meth:`train`'s totals). Held-out frames are rendered, and their cameras written, with
+        :meth:`fill_untrained_frames`. Then, last, the compact ``checkpoint.pt`` with the state these came from, and
+        ``resume.pt`` goes only when all four are there. A scene without a held-out frame is refused before any is
+        written (:func:`~hhor.neus.data.load_scene` holds one out whenever it can)."""
+        if len(self.scene.holdout_ids) == 0:
+            raise ValueError(f"NeuS {self.variant_name}: the scene has no held-out frame to render into {self.out_dir / 'holdout.jpg'}; "
+                             f"{self.out_dir / RESUME_FILE} is kept")
         self._tabulate_gate()  # after the last step: the final scene's gate, for these renders and the mesh
         self.fill_untrained_frames()
         np.savez(self.out_dir / "cameras.npz", K=self.scene.K.numpy().astype(np.float64), w2c=self.refined_w2c(),
@@ -509,25 +545,31 @@ class Trainer:
                 psnrs_obj.append(psnr(torch.from_numpy(r["rgb"][obj]), torch.from_numpy(gt[obj] / 255.0)))
             tiles += [gt, np.where(fg[..., None], pred, 0).astype(np.uint8), (np.stack([r["opacity"]] * 3, -1) * 255).astype(np.uint8)]
             names += [f"input {fid}", "render (masked)", "opacity"]
-        if tiles:
-            write_image(self.out_dir / "holdout.jpg", image_grid(tiles, names, columns=3))
-        metrics = {"variant": self.variant_name, "backend": self.cfg.backend, "holdout_psnr_fg": float(np.mean(psnrs)) if psnrs else None,
+        write_image(self.out_dir / "holdout.jpg", image_grid(tiles, names, columns=3))
+        metrics = {"variant": self.variant_name, "backend": self.cfg.backend, "deformation_model": self.cfg.deformation_model
+                   if self.variant.deformation else None, "holdout_psnr_fg": float(np.mean(psnrs)) if psnrs else None,
                    "holdout_psnr_object": float(np.mean(psnrs_obj)) if psnrs_obj else None,
                    "holdout_ids": self.scene.holdout_ids.tolist(), "train_frames": len(self.scene.train_ids), **train_stats}
         (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-        self.save(self.out_dir / "checkpoint.pt")
+        self.save_checkpoint(self.out_dir / CHECKPOINT_FILE)
+        missing = [name for name in OUTPUTS if not (self.out_dir / name).is_file()]
+        if missing:  # resume.pt stays: the rerun writes the outputs again without training
+            raise RuntimeError(f"NeuS {self.variant_name}: {', '.join(missing)} not written in {self.out_dir}; "
+                               f"{self.out_dir / RESUME_FILE} is kept")
         (self.out_dir / RESUME_FILE).unlink(missing_ok=True)
         return metrics
 
 
 def build_trainer(checkpoint: str | Path, cfg: NeusConfig) -> Trainer:
-    """A trainer restored from ``checkpoint`` (scene-free: for mesh extraction and inspection)."""
+    """A trainer restored from ``checkpoint`` (``checkpoint.pt`` or ``resume.pt``; scene-free: for inspection) with
+    the settings it was trained with (``cfg``'s for rendering, meshing and the device). It builds an optimiser and
+    a sampler on an empty scene; :func:`~hhor.neus.checkpoint.load_model` builds only the model (mesh extraction)."""
     state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     n = state["model"]["appearance.weight"].shape[0]
     empty = Scene(torch.zeros(n, 1, 1, 3, dtype=torch.uint8), torch.zeros(n, 1, 1, dtype=torch.uint8), torch.eye(3),
                   torch.eye(4).expand(n, 4, 4).clone(), state["scale_mat"], np.arange(n), np.arange(0))
-    # no pose polish: it needs the scene's images, and a restored trainer only renders and meshes
-    cfg = replace(cfg, backend=state["backend"], deformation_model=state.get("deformation_model", cfg.deformation_model), pose_polish=0)
+    # the training's own settings; no pose polish: it needs the scene's images, and a restored trainer only renders
+    cfg = replace(saved_config(state, cfg), pose_polish=0)
     trainer = Trainer(empty, cfg, state["variant"], Path(checkpoint).parent)
     trainer.load(checkpoint)
     return trainer
@@ -544,4 +586,6 @@ def train_variant(frames_dir, cameras_dir, semantics, out_dir, variant: str, cfg
     """Load the scene, train (resuming), write ``cameras.npz``, ``holdout.jpg``, ``metrics.json``, ``checkpoint.pt``;
     returns metrics."""
     trainer = scene_trainer(frames_dir, cameras_dir, semantics, out_dir, variant, cfg, threads)
+    if len(trainer.scene.holdout_ids) == 0:  # load_scene holds one out whenever it can; refused before training
+        raise ValueError(f"{Path(cameras_dir) / 'cameras.npz'}: no frame to hold out for {Path(out_dir) / 'holdout.jpg'}")
     return trainer.write_outputs(trainer.train())

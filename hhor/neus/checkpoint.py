@@ -1,0 +1,164 @@
+"""Saved NeuS trainings: the training fingerprint, the two files a training leaves, and :func:`load_model`.
+
+``resume.pt`` (:data:`RESUME_FILE`) is the whole resumable state of an unfinished training (model, pose corrections,
+optimiser moments, sampler and pose-polish state, RNG states, the running totals of time and losses); it is written
+every ``neus.checkpoint_every`` iterations and is not a rule output (:mod:`hhor.neus.trainer`).
+
+``checkpoint.pt`` (:data:`CHECKPOINT_FILE`) is the finished training, compact (:func:`compact_state`): what mesh
+extraction, renders and evaluation need — model weights, pose corrections (+ deformation codes and appearance
+codes, which are model weights), the tabulated gate, the pose polish's damping, the scene normalisation, the
+config and the fingerprint, the iteration and the totals — without the optimiser's moments (two more copies of
+every weight), the sampler or the RNG states. The big feature tables of the grid backend (:data:`HALF_PRECISION`)
+are stored as float16 (loading casts them back to float32). Measured on :func:`~hhor.neus.data.toy_scene` with the
+default config (``grid_resolution`` 128), 200 iterations, meshes at ``mesh_resolution`` 192 (cell 0.0105 of the
+bounding radius), float16 against float32 table: the SDF within 6.6e-6; vertices 1.4-1.6e-6 apart on average and
+at most 1.5e-4 (``ours``) / 4.1e-4 (``vanilla``), 1.4 / 3.9 % of a cell, where a lattice sample within ~1e-5 of the
+zero level changed sign (2 of ~30 000 vertices). The file: 28.5 MB instead of 185.3 MB (``vanilla``), 29.6 MB
+instead of 186.3 MB (``ours``); float32 without the moments would be ~57 MB.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hhor.config import NeusConfig
+from hhor.neus.data import Scene
+from hhor.neus.deformation import make_deformation
+from hhor.neus.fields import make_field
+from hhor.neus.poses import PoseRefinement
+from hhor.neus.renderer import NeuSRenderer
+
+RESUME_FILE = "resume.pt"  # the state of an unfinished training, beside the outputs (module doc)
+CHECKPOINT_FILE = "checkpoint.pt"  # the finished training, compact
+
+# settings that do not change what the training computes: how often it is saved, how it is rendered, meshed and
+# run, and the pose polish, which runs after the joint iterations (a finished training may go on into it)
+NOT_TRAINING = frozenset({"checkpoint_every", "render_scale", "mesh_resolution", "mesh_labels", "device", "pose_polish",
+                          "pose_polish_rays"})
+
+# model-state entries (name suffixes) stored as float16 in the compact checkpoint: the grid backend's feature tables
+HALF_PRECISION = ("grid.table",)
+
+# what the resumable state has and the compact checkpoint leaves out
+RESUME_ONLY = ("optimizer", "sampler", "torch_rng", "cuda_rng")
+
+
+def training_fingerprint(cfg: NeusConfig, scene: Scene) -> dict:
+    """What a saved training was trained with: ``settings`` (the ``neus`` config without :data:`NOT_TRAINING`) and
+    ``scene``, a BLAKE2 digest of the scene's images, labels, forearm pixels, cameras, normalisation and frame split."""
+    digest = hashlib.blake2b(digest_size=16)
+    forearm = () if scene.forearm is None else (scene.forearm,)
+    for array in (scene.images, scene.labels, *forearm, scene.K, scene.c2w, scene.scale_mat, scene.train_ids, scene.holdout_ids):
+        array = array.numpy() if isinstance(array, torch.Tensor) else np.asarray(array)
+        digest.update(str((array.dtype, array.shape)).encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return {"settings": {k: v for k, v in asdict(cfg).items() if k not in NOT_TRAINING}, "scene": digest.hexdigest()}
+
+
+def fingerprint_differences(saved: dict, current: dict) -> list[str]:
+    """What differs between two :func:`training_fingerprint` s, one phrase each (``neus.lr 0.001 -> 0.002``)."""
+    keys = sorted(set(saved["settings"]) | set(current["settings"]))
+    out = [f"neus.{k} {saved['settings'].get(k, '(unset)')} -> {current['settings'].get(k, '(unset)')}" for k in keys
+           if saved["settings"].get(k) != current["settings"].get(k)]
+    if saved["scene"] != current["scene"]:
+        out.append("the scene (frames, cameras or semantic maps)")
+    return out
+
+
+def compact_state(state: dict) -> dict:
+    """The finished-training checkpoint of a resumable ``state`` (:meth:`Trainer.state_dict`): the same entries
+    without :data:`RESUME_ONLY`, the :data:`HALF_PRECISION` tables of the model as float16 (CPU tensors), marked
+    ``compact: True``."""
+    model = {k: (v.detach().to("cpu", torch.float16) if k.endswith(HALF_PRECISION) and v.is_floating_point() else v.detach().cpu())
+             for k, v in state["model"].items()}
+    out = {k: v for k, v in state.items() if k not in RESUME_ONLY and k != "model"}
+    return {**out, "model": model, "compact": True}
+
+
+def save_atomic(state: dict, path: str | Path) -> None:
+    """``torch.save`` into a temporary file beside ``path``, then rename (a killed job leaves no half file)."""
+    path = Path(path)
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def saved_config(state: dict, cfg: NeusConfig | None = None) -> NeusConfig:
+    """``cfg`` (default :class:`NeusConfig`) with the settings that shaped a saved training (all but
+    :data:`NOT_TRAINING`, which stay ``cfg``'s: how to render, mesh and run) set as it was trained: from its recorded
+    ``config``, else its fingerprint's settings, else (files from before either) the recorded backend, grid
+    resolution and deformation model. Settings this code does not know are dropped."""
+    base = NeusConfig() if cfg is None else cfg
+    known = {f.name for f in fields(NeusConfig)} - NOT_TRAINING
+    recorded = state.get("config") or state.get("fingerprint", {}).get("settings") or {}
+    settings = {k: v for k, v in recorded.items() if k in known}
+    for key in ("backend", "grid_resolution", "deformation_model"):
+        if key not in settings and key in state:
+            settings[key] = state[key]
+    return replace(base, **settings)
+
+
+@dataclass
+class TrainedModel:
+    """A saved training restored for use (:func:`load_model`).
+
+    Attributes:
+        renderer: the :class:`NeuSRenderer` (field, sharpness, appearance codes, deformation and its gate), in eval mode.
+        poses: the pose corrections (:class:`PoseRefinement`), or None for a variant without pose refinement.
+        scale_mat: (4, 4) normalised -> world (metres). variant: the variant's name. iteration: iterations trained.
+        config: the config it was trained with (:func:`saved_config`). totals: the training's running totals (or {}).
+    """
+
+    renderer: NeuSRenderer
+    poses: PoseRefinement | None
+    scale_mat: np.ndarray
+    variant: str
+    iteration: int
+    config: NeusConfig
+    totals: dict
+
+
+def load_model(path: str | Path, device: torch.device | str = "cpu", cfg: NeusConfig | None = None) -> TrainedModel:
+    """Restore the model of a ``checkpoint.pt`` (compact) or ``resume.pt`` on ``device``: only the renderer (field,
+    deformation, appearance) and the pose corrections are built — no optimiser, sampler or scene. ``cfg`` fills the
+    settings a file from before the config was recorded does not have (:func:`saved_config`)."""
+    from hhor.neus.trainer import s_floor  # the trainer imports this module
+
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location=device, weights_only=False)
+    except (OSError, RuntimeError, EOFError) as err:
+        raise ValueError(f"{path} is not a readable NeuS checkpoint: {err}") from err
+    if not isinstance(state, dict) or "model" not in state or "variant" not in state:
+        raise ValueError(f"{path} is not a NeuS training checkpoint (no model or variant)")
+    cfg = saved_config(state, cfg)
+    weights = state["model"]
+    n = weights["appearance.weight"].shape[0]
+    field = make_field(cfg.backend, grid_resolution=cfg.grid_resolution)
+    deformation = None
+    if any(k.startswith("deformation.") for k in weights):
+        deformation = make_deformation(state.get("deformation_model", cfg.deformation_model), n)
+    renderer = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
+                            up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight, eikonal_fraction=cfg.eikonal_fraction,
+                            gate_resolution=cfg.gate_resolution)
+    try:
+        renderer.load_state_dict(weights)  # float16 tables are cast to the parameters' float32
+    except RuntimeError as err:
+        raise ValueError(f"{path}: the saved model does not fit the model its config describes ({err})") from err
+    renderer.to(device).eval()
+    gate = state.get("gate_volume")
+    renderer.gate_volume = gate.to(device, torch.float32) if gate is not None and gate.shape[-1] == cfg.gate_resolution else None
+    iteration = int(state.get("iteration", 0))
+    progress = min(iteration / max(cfg.iterations, 1), 1.0)
+    renderer.s_floor = s_floor(progress, float(np.exp(10.0 * cfg.variance_init)), cfg.s_end, cfg.s_until)
+    poses = None
+    if state.get("poses") is not None:
+        poses = PoseRefinement(n).to(device)
+        poses.load_state_dict(state["poses"])
+        poses.requires_grad_(False)
+    return TrainedModel(renderer, poses, np.asarray(state["scale_mat"]), state["variant"], iteration, cfg, state.get("totals", {}))
