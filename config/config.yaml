@@ -16,7 +16,7 @@ dataset:
   only: []            # run only these object ids (empty: all rows)
 
 hand:
-  side: right         # which hand holds the object
+  side: auto          # which hand holds the object: auto (MediaPipe's handedness over the video), right, left
   model_path: null    # null: the project's open hand model; or a path to an official MANO_RIGHT.pkl / MANO_LEFT.pkl
 
 synthesize:
@@ -41,7 +41,10 @@ frames:
 keypoints:
   detector: mediapipe       # mediapipe; groundtruth (true projections + noise) is for benchmarks, never the workflow
   min_confidence: 0.3       # MediaPipe minimum detection confidence
-  retry_crop: true          # re-run MediaPipe on a crop around neighbouring detections where it missed
+  retry_crop: true          # crop tracking: the landmark model on upscaled crops around the tracked hand
+  tracking: true            # MediaPipe's video (tracking) mode over the frames in order; false: each frame on its own
+  border_margin_px: 0.0     # keypoints farther than this (px) outside the image get confidence 0
+  min_keypoints: 6          # a frame counts as detected with at least this many keypoints of confidence > 0
   min_detected_fraction: 0.5  # stop with an error when fewer frames than this have a hand
   noise_px: 0.0             # groundtruth detector: Gaussian noise std-dev per coordinate (px)
   outlier_rate: 0.0         # groundtruth detector: fraction of keypoints moved to random image points

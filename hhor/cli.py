@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "build-hand":
             from hhor.hand.model import load_hand_model, save_mano_pkl
 
-            save_mano_pkl(load_hand_model(None, stage_config(config, "hand").side), args.out_pkl)
+            save_mano_pkl(load_hand_model(None, stage_config(config, "hand").render_side), args.out_pkl)
         elif args.command in ("split-mesh", "fill-mesh"):
             from pathlib import Path
 

@@ -25,12 +25,28 @@ class ConfigError(ValueError):
 class HandConfig:
     """Hand model used by every stage.
 
+    ``side`` auto (the default): rule ``detect_keypoints`` decides from MediaPipe's handedness over the sequence
+    and stores it in ``keypoints.npz`` and ``fit.npz``, which later stages read; right / left overrides it.
     ``model_path`` None uses the project's own open hand model; a path to an official MANO ``.pkl``
     (``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``) uses that instead.
     """
 
-    side: Literal["right", "left"] = "right"
+    side: Literal["auto", "right", "left"] = "auto"  # auto: decided by detect_keypoints from MediaPipe's handedness
     model_path: str | None = None
+
+    @property
+    def render_side(self) -> str:
+        """The side a synthetic capture renders: ``side``, or right when auto."""
+        return "right" if self.side == "auto" else self.side
+
+    def resolve(self, detected: str, where: str) -> str:
+        """The side a stage uses given the side ``detected`` by detect_keypoints (stored in ``where``): ``detected``
+        when ``side`` is auto; ValueError naming ``where`` when ``side`` is set and disagrees."""
+        if detected not in ("right", "left"):
+            raise ValueError(f"{where} holds hand side {detected!r}: run detect_keypoints again")
+        if self.side != "auto" and detected != self.side:
+            raise ValueError(f"{where} holds a {detected} hand but hand.side is {self.side}: run detect_keypoints again (or set hand.side: auto)")
+        return detected
 
 
 @dataclass(frozen=True)
@@ -70,7 +86,10 @@ class KeypointsConfig:
 
     detector: Literal["mediapipe", "groundtruth"] = "mediapipe"
     min_confidence: float = 0.3  # MediaPipe's minimum detection confidence
-    retry_crop: bool = True  # re-run the detector on a crop around neighbouring detections where it missed
+    retry_crop: bool = True  # crop tracking passes: the landmark model on upscaled crops around the tracked hand
+    tracking: bool = True  # MediaPipe's video (tracking) mode over the frames in order; false: each frame on its own
+    border_margin_px: float = 0.0  # keypoints farther than this outside the image get confidence 0
+    min_keypoints: int = 6  # a frame counts as detected with at least this many keypoints of confidence > 0
     min_detected_fraction: float = 0.5  # stop with an error if fewer frames than this have a hand
     noise_px: float = 0.0  # groundtruth detector: noise std-dev per coordinate
     outlier_rate: float = 0.0  # groundtruth detector: fraction of keypoints replaced by random image points

@@ -59,11 +59,11 @@ def _hand(cfg: SynthesizeConfig, hand_cfg: HandConfig, model_hand: ModelHand) ->
     from hhor.capture.webxr_hand import RiggedHand
 
     folder = WEBXR_HAND_DIR if cfg.webxr_hand_dir is None else Path(cfg.webxr_hand_dir)
-    path = folder / f"{hand_cfg.side}.glb"
+    path = folder / f"{hand_cfg.render_side}.glb"
     if not path.is_file():
         where = "the packaged hand is missing: reinstall hhor" if cfg.webxr_hand_dir is None else "see synthesize.webxr_hand_dir"
         raise FileNotFoundError(f"synthesize.hand_mesh is 'webxr' but {path} does not exist ({where})")
-    return RiggedHand.load(path, hand_cfg.side)
+    return RiggedHand.load(path, hand_cfg.render_side)
 
 
 def _keypoint_visibility(renderer: Renderer, poses: list[np.ndarray], kp_cam: np.ndarray, uv: np.ndarray, size) -> np.ndarray:
@@ -83,7 +83,7 @@ def synthesize_capture(source: str, out_dir: str | Path, cfg: SynthesizeConfig =
     out_dir = Path(out_dir)
     rng = np.random.default_rng(cfg.seed)
     asset = make_object(source, seed=cfg.seed, size=cfg.object_size)
-    model = load_hand_model(hand_cfg.model_path, hand_cfg.side)
+    model = load_hand_model(hand_cfg.model_path, hand_cfg.render_side)  # hand.side auto renders a right hand
     model_hand = ModelHand(model)
     hand = _hand(cfg, hand_cfg, model_hand)
     grasp = make_grasp(hand, asset.mesh, seed=cfg.seed)
@@ -142,7 +142,7 @@ def synthesize_capture(source: str, out_dir: str | Path, cfg: SynthesizeConfig =
         keypoints_3d=kp_cam, keypoints_2d=kp_uv, keypoints_visible=kp_visible, times_s=times,
     )
     info = {
-        "source": source, "object": asset.name, "textured": asset.textured, "side": hand_cfg.side,
+        "source": source, "object": asset.name, "textured": asset.textured, "side": hand_cfg.render_side,
         "hand_mesh": cfg.hand_mesh, "hand_file": str(hand.path) if cfg.hand_mesh == "webxr" else None, "frames": n, "fps": cfg.fps, "width": cfg.width, "height": cfg.height,
         "speed": cfg.speed, "slip_mm": cfg.slip_mm, "slip_deg": cfg.slip_deg, "seed": cfg.seed,
         "object_extents_m": [round(float(e), 4) for e in asset.mesh.extents],

@@ -97,7 +97,7 @@ def write_fit(out_dir: str | Path, fit: HandFit, frames: np.ndarray, sphere_marg
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fields = {k: v for k, v in vars(fit).items() if isinstance(v, np.ndarray)}
-    np.savez_compressed(out_dir / "fit.npz", **fields, seconds=fit.seconds)
+    np.savez_compressed(out_dir / "fit.npz", **fields, seconds=fit.seconds, side=fit.side)
     np.savez_compressed(out_dir / "cameras.npz", K=fit.K, w2c=fit.w2c, observed=fit.observed)
     centre, radius = scene_sphere(fit.vertices, fit.w2c, fit.w2c, fit.observed, sphere_margin)
     np.savez(out_dir / "cameras_sphere.npz", **neus_cameras(fit.K, fit.w2c, centre, radius))

@@ -67,7 +67,8 @@ class HandFit:
     the canonical frame (per-frame fits: the hand of the mean θ, β); ``faces`` (F, 3); ``observed`` (N,) bool
     (detected and not rejected as an outlier frame);
     ``reprojection_error`` (N,) px, mean over keypoints with confidence > 0 (NaN where not observed);
-    ``energy`` the value of E after each stage; ``seconds`` the fitting time.
+    ``energy`` the value of E after each stage; ``seconds`` the fitting time; ``side`` the hand model's side
+    ("right" / "left", the side detect_keypoints decided when ``hand.side`` is auto; stored in ``fit.npz``).
     """
 
     K: np.ndarray
@@ -84,6 +85,7 @@ class HandFit:
     reprojection_error: np.ndarray
     energy: dict = field(default_factory=dict)
     seconds: float = 0.0
+    side: str = "right"
 
     @property
     def w2c(self) -> np.ndarray:
@@ -367,7 +369,7 @@ def _assemble(energy: SequenceEnergy, kp: Keypoints, obs: np.ndarray, K, model, 
     return HandFit(
         K=K.copy(), pose=pose[0] if shared else pose, betas=betas[0] if shared else betas, R=R, T=T,
         vertices=mean.vertices[0].numpy(), faces=np.asarray(model.f), observed=observed, energy=stages,
-        seconds=seconds, **posed_hand(R, T, K, hand_kp, hand_j, kp, observed),
+        seconds=seconds, side=model.side, **posed_hand(R, T, K, hand_kp, hand_j, kp, observed),
     )  # fmt: skip
 
 
@@ -440,11 +442,10 @@ def fit_hand(
         raise ValueError(f"{keypoints_path} has keypoints for {len(kp.detected)} frames but {frames_dir} has {n}")
     if (kp.width, kp.height) != (w, h):
         raise ValueError(f"{keypoints_path} is for {kp.width}x{kp.height} images but {frames_dir} holds {w}x{h}")
-    if kp.side != hand_cfg.side:
-        raise ValueError(f"{keypoints_path} holds a {kp.side} hand but hand.side is {hand_cfg.side}")
+    side = hand_cfg.resolve(kp.side, str(keypoints_path))  # auto: the side detect_keypoints decided
     require_hand(kp.detected, str(frames_dir), min_detected_fraction)
     K = fit_intrinsics(w, h, cfg)
-    fit = fit_sequence(kp, load_hand_model(hand_cfg.model_path, hand_cfg.side), K, cfg)
+    fit = fit_sequence(kp, load_hand_model(hand_cfg.model_path, side), K, cfg)
     features = None
     if cfg.refine_features:
         fit, features = refine_fit(fit, kp, frames, bg, cfg, masks_cfg)
@@ -453,6 +454,7 @@ def fit_hand(
         "frames": n,
         "detection_rate": kp.detection_rate,
         "detector": kp.detector,
+        "side": side,
         "observed_fraction": float(np.mean(fit.observed)),
         "reprojection_error_px_median": float(np.nanmedian(fit.reprojection_error)),
         "fit_seconds": fit.seconds,

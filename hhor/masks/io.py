@@ -36,7 +36,8 @@ _FIT_KEYS = ("K", "R", "T", "vertices", "faces", "observed")
 
 
 def load_fit(path: str | Path, n_frames: int) -> dict[str, np.ndarray]:
-    """Arrays of a hand fit ``fit.npz`` (K, R, T, vertices, faces, observed), checked against ``n_frames``."""
+    """Arrays of a hand fit ``fit.npz`` (K, R, T, vertices, faces, observed), checked against ``n_frames``, and its
+    hand ``side`` (str) where the file has one (fits written before the side was stored have none)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"hand fit {path} does not exist: run fit_hand first")
@@ -45,6 +46,8 @@ def load_fit(path: str | Path, n_frames: int) -> dict[str, np.ndarray]:
         if missing:
             raise ValueError(f"hand fit {path} lacks {', '.join(missing)}")
         fit = {k: data[k] for k in _FIT_KEYS}
+        if "side" in data.files:
+            fit["side"] = str(data["side"])
     if len(fit["R"]) != n_frames:
         raise ValueError(f"hand fit {path} has {len(fit['R'])} frames but the frame directory has {n_frames}")
     return fit
@@ -53,11 +56,13 @@ def load_fit(path: str | Path, n_frames: int) -> dict[str, np.ndarray]:
 def ground_truth_hand(capture_dir: str | Path, source_indices, hand_cfg: HandConfig = HandConfig()) -> dict[str, np.ndarray]:
     """The synthetic GT hand in the layout of ``fit.npz`` (canonical vertices posed with the GT θ, β)."""
     gt = at_frames(load_ground_truth(capture_dir), source_indices, str(capture_dir))
-    model = load_hand_model(hand_cfg.model_path, hand_cfg.side)
+    info = Path(capture_dir) / "gt" / "info.json"
+    side = json.loads(info.read_text()).get("side", hand_cfg.render_side) if info.is_file() else hand_cfg.render_side
+    model = load_hand_model(hand_cfg.model_path, side)
     with torch.no_grad():
         out = HandLayer(model).double()(torch.tensor(gt["hand_pose"])[None], torch.tensor(gt["hand_betas"])[None])
     n = len(gt["w2c"])
-    return {"K": gt["K"], "R": gt["w2c"][:, :3, :3], "T": gt["w2c"][:, :3, 3], "vertices": out.vertices[0].numpy(), "faces": model.f, "observed": np.ones(n, bool)}
+    return {"K": gt["K"], "R": gt["w2c"][:, :3, :3], "T": gt["w2c"][:, :3, 3], "vertices": out.vertices[0].numpy(), "faces": model.f, "observed": np.ones(n, bool), "side": side}
 
 
 def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = MasksConfig(), fit_path: str | Path | None = None,
@@ -78,7 +83,13 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
         if fit_path is None:
             raise ValueError("masks.source 'estimated' needs the hand fit (fit_path)")
         fit = load_fit(fit_path, len(frames))
-        model = load_hand_model(hand_cfg.model_path, hand_cfg.side)
+        if "side" in fit:
+            side = hand_cfg.resolve(fit["side"], str(fit_path))  # auto: the side the fit used
+        elif hand_cfg.side == "auto":
+            raise ValueError(f"hand fit {fit_path} does not say which hand it holds (written before fit.npz stored it): run fit_hand again, or set hand.side")
+        else:
+            side = hand_cfg.side
+        model = load_hand_model(hand_cfg.model_path, side)
         if len(fit["vertices"]) != len(model.v_template):
             raise ValueError(f"hand fit {fit_path} has {len(fit['vertices'])} vertices, the hand model {len(model.v_template)}")
         maps = make_semantic_maps(

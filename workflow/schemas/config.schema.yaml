@@ -16,7 +16,7 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      side: {enum: [right, left]}
+      side: {enum: [auto, right, left]}
       model_path: {type: ["string", "null"]}
   synthesize:
     type: object
@@ -48,6 +48,9 @@ properties:
       detector: {enum: [mediapipe, groundtruth]}
       min_confidence: {type: number, minimum: 0, maximum: 1}
       retry_crop: {type: boolean}
+      tracking: {type: boolean}
+      border_margin_px: {type: number, minimum: 0}
+      min_keypoints: {type: integer, minimum: 4, maximum: 21}
       min_detected_fraction: {type: number, minimum: 0, maximum: 1}
       noise_px: {type: number, minimum: 0}
       outlier_rate: {type: number, minimum: 0, maximum: 1}
