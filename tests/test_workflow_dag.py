@@ -122,3 +122,23 @@ def test_a_capture_without_background_photo_fails_in_its_own_job_not_the_dag(tmp
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     frames = {tuple(inputs) for rule, inputs in _jobs(run.stdout) if rule == "extract_frames"}
     assert frames == {(str(tmp_path / "mug" / "video.mp4"), str(tmp_path / "mug" / "bg.png")), (str(tmp_path / "cup" / "video.mp4"),)}
+
+
+def test_a_failing_job_shows_its_error_on_the_console(tmp_path):
+    """A real (not dry) run of extract_frames on an empty video: the job's traceback goes to its log, and the
+    exception's one line to the console, beside Snakemake's 'Error in rule extract_frames'."""
+    import cv2
+    import numpy as np
+
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    (tmp_path / "mug").mkdir()
+    (tmp_path / "mug" / "video.mp4").write_bytes(b"")
+    cv2.imwrite(str(tmp_path / "mug" / "bg.png"), np.zeros((8, 8, 3), np.uint8))
+    (tmp_path / "mine.tsv").write_text(f"id\tname\tsubset\thas_gt\tsource\nmug\tMug\tdaily\tfalse\t{tmp_path / 'mug'}\n")
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"dataset": {"objects": "mine.tsv", "only": []}}))
+    cmd = [str(SNAKEMAKE), "results/mug/frames", "-s", str(ROOT / "Snakefile"), "--cores", "1", "--configfile", "mine.yaml"]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    out = run.stdout + run.stderr
+    assert run.returncode != 0 and "Error in rule extract_frames" in out, out[-2000:]
+    assert re.search(r"^ValueError: cannot read video .*video\.mp4", out, re.M), out[-2000:]
+    assert "Traceback" in (tmp_path / "logs" / "results" / "extract_frames" / "mug.log").read_text()

@@ -3,6 +3,8 @@ import json
 import sys
 
 sys.stderr = open(snakemake.log[0], "w")
+sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  # the traceback to the log,
+                                          print(f"{kind.__name__}: {error}", file=sys.__stderr__))  # its last line to the console
 
 from hhor.eval.masks import score_masks
 
