@@ -37,6 +37,10 @@ synthesize:
 frames:
   fps: 6.0            # paper: every 5th frame of a 30 fps video
   scale: 1.0          # resize factor for frames and background
+  max_side: 1280      # px, longest side of the frames after scale; larger is resized down (0 = off); fit.focal_px is in these px
+  max_camera_motion_px: 5.0  # px of the frames, background motion over the clip beyond which the job stops (still camera)
+  allow_moving_camera: false  # true: warn and go on when the camera moves (frames.json camera_motion_px, moving_camera)
+  min_decoded_fraction: 0.9   # 0-1, stop when fewer of the header's frames decode (truncated file); any loss warns
 
 keypoints:
   detector: mediapipe       # mediapipe; groundtruth (true projections + noise) is for benchmarks, never the workflow

@@ -70,10 +70,20 @@ class SynthesizeConfig:
 
 @dataclass(frozen=True)
 class FramesConfig:
-    """Frame extraction (rule ``extract_frames``): sampling rate and resolution."""
+    """Frame extraction (rule ``extract_frames``): sampling rate, resolution and the checks of the capture.
+
+    The frames are resized by ``scale`` and then, if their longest side still exceeds ``max_side``, down to it;
+    ``frames.json`` records the factor applied (``applied_scale``). Intrinsics follow the extracted frames:
+    ``fit.focal_factor`` multiplies their min(H, W), and ``fit.focal_px`` is in their pixels (a focal length
+    calibrated on the original video must be multiplied by ``applied_scale``).
+    """
 
     fps: float = 6.0
     scale: float = 1.0  # resize factor applied to frames and background (paper: 4K -> 0.5)
+    max_side: int = 1280  # px; longest side of the extracted frames, larger ones are resized down (0 = off)
+    max_camera_motion_px: float = 5.0  # px of the extracted frames; background motion over the clip that stops the job
+    allow_moving_camera: bool = False  # warn instead of stopping when the camera moves (recorded in frames.json)
+    min_decoded_fraction: float = 0.9  # stop when fewer of the header's frames decode (a truncated file)
 
 
 @dataclass(frozen=True)

@@ -62,40 +62,71 @@ def find_gt_mesh(capture_dir: str | Path) -> Path | None:
 
 @dataclass(frozen=True)
 class VideoInfo:
+    """What a video's header says. ``width`` x ``height`` are those of the upright frames (after ``rotation``);
+    ``rotation`` is the clockwise rotation (0, 90, 180, 270 degrees) of the container's display matrix (a phone
+    held upright), which :func:`iter_frames` applies; ``frame_count`` is the header's count, which a damaged file
+    may not reach (count what :func:`iter_frames` yields)."""
+
     fps: float
     frame_count: int
     width: int
     height: int
+    rotation: int = 0
+
+
+# Clockwise display rotation (degrees) -> cv2.rotate code.
+_ROTATE = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}
 
 
 def open_video(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
-    """Open a video; an unreadable file raises ValueError naming it."""
+    """Open a video; an unreadable file raises ValueError naming it.
+
+    OpenCV's own auto-rotation (``CAP_PROP_ORIENTATION_AUTO``, on by default in 4.12 with FFmpeg) is switched
+    off so that the rotation is applied in one known place (:func:`upright`) whatever the OpenCV build; the
+    capture returned yields the frames as stored.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"video {path} does not exist")
     cap = cv2.VideoCapture(str(path))
     ok = cap.isOpened()
     if ok:
+        cap.set(cv2.CAP_PROP_ORIENTATION_AUTO, 0)
         ok, _ = cap.read()
         cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
     if not ok:
         cap.release()
         raise ValueError(f"cannot read video {path}: not a video file or unsupported codec")
+    rotation = int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META))) % 360
+    if rotation not in (0, *_ROTATE):
+        cap.release()
+        raise ValueError(f"video {path} asks for a display rotation of {rotation} degrees; only multiples of 90 are supported")
+    width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    if rotation in (90, 270):
+        width, height = height, width
     info = VideoInfo(
         fps=float(cap.get(cv2.CAP_PROP_FPS)) or 30.0,
         frame_count=int(cap.get(cv2.CAP_PROP_FRAME_COUNT)),
-        width=int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
-        height=int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+        width=width,
+        height=height,
+        rotation=rotation,
     )
     return cap, info
 
 
-def iter_frames(path: str | Path, keep: Callable[[int], bool] = lambda index: True) -> Iterator[tuple[int, np.ndarray]]:
-    """Yield ``(index, rgb (H, W, 3) uint8)`` for the decodable frames of a video whose index passes ``keep``.
+def upright(image: np.ndarray, rotation: int) -> np.ndarray:
+    """``image`` rotated clockwise by ``rotation`` (0, 90, 180, 270) degrees, as a player shows the video."""
+    return image if rotation == 0 else cv2.rotate(image, _ROTATE[rotation])
 
-    Frames that are not kept are only grabbed, not retrieved or converted to RGB.
+
+def iter_frames(path: str | Path, keep: Callable[[int], bool] = lambda index: True) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(index, rgb (H, W, 3) uint8)`` for the decodable frames of a video whose index passes ``keep``,
+    upright (the header's display rotation applied, :class:`VideoInfo`).
+
+    Frames that are not kept are only grabbed, not retrieved or converted to RGB. ``keep`` is called once for
+    every frame that decodes, in order (so it can count them).
     """
-    cap, _ = open_video(path)
+    cap, info = open_video(path)
     try:
         index = 0
         while cap.grab():
@@ -103,7 +134,7 @@ def iter_frames(path: str | Path, keep: Callable[[int], bool] = lambda index: Tr
                 ok, bgr = cap.retrieve()
                 if not ok:
                     break
-                yield index, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                yield index, upright(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), info.rotation)
             index += 1
     finally:
         cap.release()

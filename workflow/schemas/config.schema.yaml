@@ -41,6 +41,10 @@ properties:
     properties:
       fps: {type: number, exclusiveMinimum: 0}
       scale: {type: number, exclusiveMinimum: 0, maximum: 1}
+      max_side: {type: integer, minimum: 0}
+      max_camera_motion_px: {type: number, exclusiveMinimum: 0}
+      allow_moving_camera: {type: boolean}
+      min_decoded_fraction: {type: number, minimum: 0, maximum: 1}
   keypoints:
     type: object
     additionalProperties: false
