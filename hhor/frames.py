@@ -65,6 +65,7 @@ STILL_MIN_AGREEMENT = 0.8  # ... in at least this fraction of the analysis frame
 MOTION_CELLS = 4  # the motion check's vote: a 4 x 4 grid of cells, each the median of its features
 MOTION_MIN_CELLS = 3  # a frame pair is measured when this many cells hold >= 4 tracked background features
 MOTION_MIN_MEASURED = 0.5  # fraction of measured pairs below which the motion is reported as not measurable
+MOTION_WHOLE_IMAGE_UNKNOWN = 0.4  # unknown fraction above which an unmeasurable motion is measured on all features
 
 
 def _log(message: str) -> None:
@@ -150,6 +151,7 @@ class CameraMotion(NamedTuple):
     total_px: float
     per_frame_px: float
     measured: float
+    method: str = "still background"
 
     @property
     def measurable(self) -> bool:
@@ -165,6 +167,11 @@ def measure_camera_motion(frames: np.ndarray, indices: np.ndarray, estimate: Bac
     of a ``MOTION_CELLS`` grid votes with its features' median displacement, and the pair's motion is the median
     vote (a moving hand wins only the cells it covers). Pairs with fewer than ``MOTION_MIN_CELLS`` voting cells are
     not measured; the pairwise motions are summed over the clip.
+
+    A moving camera blurs the estimate, so that little is still background: when under ``MOTION_MIN_MEASURED`` of
+    the pairs are measured and more than ``MOTION_WHOLE_IMAGE_UNKNOWN`` of the estimate is unknown, the motion is
+    measured on features anywhere in the image (``method`` "whole image"; a hand and object covering most of the
+    image count then too). Otherwise an unmeasurable motion (a textureless wall) is NaN.
     """
     n, h, w = frames.shape[:3]
     if n < 2:
@@ -173,9 +180,18 @@ def measure_camera_motion(frames: np.ndarray, indices: np.ndarray, estimate: Bac
     still = strict.mean(0) >= STILL_MIN_AGREEMENT
     grey = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames]
     kernel = np.ones((5, 5), np.uint8)
+    motion = _chained_motion(grey, indices, lambda i: cv2.erode((still & strict[i]).astype(np.uint8), kernel))
+    if not motion.measurable and estimate.unknown_fraction > MOTION_WHOLE_IMAGE_UNKNOWN:
+        motion = _chained_motion(grey, indices, lambda i: None)._replace(method="whole image")
+    return motion
+
+
+def _chained_motion(grey: list[np.ndarray], indices: np.ndarray, mask_of) -> CameraMotion:
+    """The cell-vote pairwise motion of :func:`measure_camera_motion`, features where ``mask_of(i)`` (None: all)."""
+    n, (h, w) = len(grey), grey[0].shape
     total, worst, per_frame, measured = np.zeros(2), 0.0, [], 0
     for i in range(n - 1):
-        mask = cv2.erode((still & strict[i]).astype(np.uint8), kernel)
+        mask = mask_of(i)
         pts = cv2.goodFeaturesToTrack(grey[i], 400, 0.01, 5, mask=mask)
         if pts is None or len(pts) < 4 * MOTION_MIN_CELLS:
             continue
@@ -353,6 +369,7 @@ def _check_background_and_motion(video: Path, sample: np.ndarray, sample_idx: np
         "camera_motion_px": motion.total_px if motion.measurable else None,
         "camera_motion_px_per_frame": motion.per_frame_px if motion.measurable else None,
         "camera_motion_measured_fraction": motion.measured,
+        "camera_motion_method": motion.method,
         "max_camera_motion_px": cfg.max_camera_motion_px,
         "moving_camera": bool(motion.measurable and motion.total_px > cfg.max_camera_motion_px),
     }
@@ -361,7 +378,7 @@ def _check_background_and_motion(video: Path, sample: np.ndarray, sample_idx: np
              "pairs show enough still, textured background; the method assumes a still camera: check the frames")
     elif meta["moving_camera"]:
         what = (f"the background of {video} moves by up to {motion.total_px:.1f} px over the clip "
-                f"({motion.per_frame_px:.2f} px per frame), more than frames.max_camera_motion_px = "
+                f"({motion.per_frame_px:.2f} px per frame, measured on the {motion.method}), more than frames.max_camera_motion_px = "
                 f"{cfg.max_camera_motion_px:g}: the camera moves, but the method assumes a still camera (as the paper)")
         if not cfg.allow_moving_camera:
             raise ValueError(f"{what}. Film with the camera on a stand, or set frames.allow_moving_camera: true to "

@@ -4,7 +4,8 @@ Output directory (written under a temporary name, renamed when complete)::
 
     labels/000000.png ...  uint8 semantic map per frame: 0 background, 1 hand, 2 object, 3 forearm (the foreground of
                            the forearm region that is neither: not the object, but it can hide it, so NeuS does not
-                           take it for empty space)
+                           take it for empty space) or unknown (an estimated background's ``bg_unknown.png`` pixels
+                           that the maps do not call hand or object: not trusted to be empty space either)
     overlay.jpg            some frames with the labels blended in
     masks.json             source ("estimated" | "groundtruth"), frame count, seconds per frame
 
@@ -24,7 +25,7 @@ import torch
 
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
 from hhor.config import HandConfig, MasksConfig
-from hhor.frames import load_frames
+from hhor.frames import load_background_unknown, load_frames
 from hhor.hand.model import HandLayer, load_hand_model
 from hhor.labels import BACKGROUND, FOREARM
 from hhor.masks.semantic import make_semantic_maps
@@ -97,6 +98,12 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
             fit["observed"], frames_name=str(frames_dir / "images"), bg_name=str(frames_dir / "bg.png"),
         )  # fmt: skip
         labels = np.where((maps.labels == BACKGROUND) & maps.foreground & maps.forearm, FOREARM, maps.labels).astype(np.uint8)
+        unknown = load_background_unknown(frames_dir)
+        if unknown is not None:
+            # An estimated background is not known there (hidden or changing in most frames): what the foreground
+            # and colour model did not take for hand or object is not trusted background either, but label 3,
+            # which NeuS never takes for empty space (neus.forearm).
+            labels[(labels == BACKGROUND) & unknown[None]] = FOREARM
     seconds = (time.perf_counter() - start) / len(frames)
 
     tmp = out_dir.with_name(out_dir.name + ".partial")
@@ -107,7 +114,7 @@ def make_masks(frames_dir: str | Path, out_dir: str | Path, cfg: MasksConfig = M
     pick = np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int)
     sheet = image_grid([overlay_labels(frames[i], labels[i]) for i in pick], [f"frame {meta['source_indices'][i]}" for i in pick])
     write_image(tmp / "overlay.jpg", sheet)
-    info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object", "3": "forearm"}}
+    info = {"source": cfg.source, "frames": len(frames), "seconds_per_frame": seconds, "labels": {"0": "background", "1": "hand", "2": "object", "3": "forearm (or unknown background)"}}
     (tmp / "masks.json").write_text(json.dumps(info, indent=1))
     shutil.rmtree(out_dir, ignore_errors=True)
     tmp.rename(out_dir)
