@@ -255,3 +255,27 @@ def test_real_clips_moving_and_still_camera(tmp_path):
         extract_video_frames(CLIPS / "controller.mp4", None, tmp_path / "c", FramesConfig(fps=2.0))
     meta = extract_video_frames(CLIPS / "hand_fan.mp4", None, tmp_path / "f", FramesConfig(fps=2.0))
     assert not meta["moving_camera"] and meta["background"] == "estimated"
+
+
+def test_make_masks_does_not_take_unknown_background_for_background(tmp_path):
+    """bg_unknown.png's pixels that the maps call background become label 3 (neither background nor hand/object)."""
+    import dataclasses
+
+    from hhor.capture.synthesize import synthesize_capture
+    from hhor.config import SynthesizeConfig
+    from hhor.labels import FOREARM
+    from hhor.masks.io import ground_truth_hand, load_labels, make_masks
+
+    synthesize_capture("procedural:orange", tmp_path / "cap", dataclasses.replace(SynthesizeConfig(), width=160, height=120, duration_s=0.5))
+    meta = extract_frames(tmp_path / "cap", tmp_path / "frames")
+    fit = tmp_path / "fit.npz"
+    np.savez(fit, **ground_truth_hand(tmp_path / "cap", meta["source_indices"]))
+    make_masks(tmp_path / "frames", tmp_path / "m0", fit_path=fit)
+    unknown = np.zeros((120, 160), np.uint8)
+    unknown[:, :40] = 255
+    write_image(tmp_path / "frames" / "bg_unknown.png", unknown)
+    make_masks(tmp_path / "frames", tmp_path / "m1", fit_path=fit)
+    before, after = load_labels(tmp_path / "m0"), load_labels(tmp_path / "m1")
+    was_bg = (before == 0) & (unknown > 0)[None]
+    assert was_bg.any() and (after[was_bg] == FOREARM).all()
+    np.testing.assert_array_equal(after[~was_bg], before[~was_bg])  # hand, object and known background unchanged
