@@ -150,7 +150,7 @@ def test_real_capture_runs_the_method_and_has_no_oracle(workdir, tmp_path):
     assert "fit_hand" in run.stdout and "make_masks" in run.stdout
     run = subprocess.run(cmd("results/oracle/mug/neus/ours/mesh.ply"), cwd=workdir, capture_output=True, text=True)
     out = run.stdout + run.stderr
-    assert run.returncode != 0 and "real capture" in out and "neus.cameras: groundtruth" in out, out[-2000:]
+    assert run.returncode != 0 and "real capture" in out and "groundtruth needs a synthetic capture" in out, out[-2000:]
 
 
 def test_own_capture_runs_the_full_method_to_a_closed_object(workdir, tmp_path):
