@@ -14,6 +14,7 @@ dataset:
   objects: config/objects.tsv
   synthetic_root: data/synthetic
   only: []            # run only these object ids (empty: all rows)
+  skip_missing: false # true: leave out the rows whose mesh, video or capture directory is not there (with a warning)
 
 hand:
   side: auto          # which hand holds the object: auto (MediaPipe's handedness over the video), right, left

@@ -10,7 +10,9 @@ Columns: ``id`` (slug used in paths), ``name``, ``subset`` (daily | sculpture), 
 * ``procedural:<recipe>`` — a built-in procedural object (:mod:`hhor.capture.recipes`); a synthetic capture is
   rendered from it;
 * a mesh file (``.obj``, ``.ply``, ``.glb``, ``.gltf``) — a synthetic capture is rendered from that mesh;
-* a directory — a real capture (``video.mp4|MOV``, ``bg.jpg|png``, optional ``gt_mesh.*``), used as is.
+* a directory — a real capture (``video.mp4|MOV``, ``bg.jpg|png``, optional ``gt_mesh.*``), used as is;
+* a video file (``.mp4``, ``.mov``, ``.avi``, ``.mkv``, ``.m4v``) — a real capture of that video alone: no
+  background photo (it is estimated from the video, :mod:`hhor.frames`) and no ground truth.
 
 An optional column ``overrides`` changes config values for that object only, as ``section.key=value`` entries
 separated by ``;`` (values in YAML), e.g. ``neus.iterations=2000; masks.grow_px=40``. The ``dataset`` section is
@@ -22,6 +24,7 @@ Relative paths are taken from the working directory (the project root when run b
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -33,30 +36,41 @@ from hhor.data import SCAN_PREFIX, scan_path
 COLUMNS = ("id", "name", "subset", "has_gt", "source")  # required; ``overrides`` is optional
 SUBSETS = ("daily", "sculpture")
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
+VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v")
 _ID = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 
 
 def source_kind(source: str) -> str:
-    """``'scan'``, ``'procedural'``, ``'mesh'`` or ``'capture'`` for a source string (see the module docstring)."""
+    """``'scan'``, ``'procedural'``, ``'mesh'``, ``'video'`` or ``'capture'`` for a source string (module docstring)."""
     if source.startswith(SCAN_PREFIX):
         return "scan"
     if source.startswith("procedural:"):
         return "procedural"
     if Path(source).suffix.lower() in MESH_SUFFIXES:
         return "mesh"
+    if Path(source).suffix.lower() in VIDEO_SUFFIXES:
+        return "video"
     return "capture"
 
 
 def is_synthetic(source: str) -> bool:
     """Whether the object's capture is rendered by the synthetic generator."""
-    return source_kind(source) != "capture"
+    return source_kind(source) not in ("capture", "video")
 
 
-def load_objects_sheet(path: str | Path) -> pd.DataFrame:
+def source_exists(source: str) -> bool:
+    """Whether the file or directory a mesh, video or capture source names is there (scans and recipes are)."""
+    kind = source_kind(source)
+    return kind in ("scan", "procedural") or (Path(source).is_dir() if kind == "capture" else Path(source).is_file())
+
+
+def load_objects_sheet(path: str | Path, skip_missing: bool = False) -> pd.DataFrame:
     """Read and check an objects sheet; returns a DataFrame indexed by ``id``.
 
     Raises ValueError naming the file, the row and the problem (missing column, bad id, duplicate id,
-    unknown subset, has_gt not true/false, unknown packaged scan, missing mesh file or capture directory).
+    unknown subset, has_gt not true/false, unknown packaged scan, missing mesh file, video or capture directory,
+    a video source with has_gt true). With ``skip_missing`` the rows whose mesh, video or capture is not there are
+    left out, with a warning on stderr naming them, instead.
     """
     path = Path(path)
     if not path.is_file():
@@ -65,6 +79,12 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"objects sheet {path} lacks column(s) {', '.join(missing)} (needs {', '.join(COLUMNS)})")
+    if skip_missing:
+        absent = ~df["source"].map(source_exists)
+        if absent.any():
+            print(f"objects sheet {path}: left out (dataset.skip_missing) {', '.join(df['id'][absent])}: "
+                  f"{', '.join(df['source'][absent])} not found", file=sys.stderr)
+        df = df[~absent].reset_index(drop=True)
     for line, row in zip(range(2, len(df) + 2), df.itertuples()):
         where = f"objects sheet {path}, line {line} ({row.id!r})"
         if not _ID.match(row.id):
@@ -82,6 +102,11 @@ def load_objects_sheet(path: str | Path) -> pd.DataFrame:
                 raise ValueError(f"{where}: {err}") from None
         if kind == "mesh" and not Path(row.source).is_file():
             raise ValueError(f"{where}: mesh file {row.source} does not exist")
+        if kind == "video" and not Path(row.source).is_file():
+            raise ValueError(f"{where}: video {row.source} does not exist")
+        if kind == "video" and row.has_gt.lower() == "true":
+            raise ValueError(f"{where}: a video source has no ground truth (has_gt must be false); put the video, "
+                             "its background photo and gt_mesh.* in a capture directory instead")
         if kind == "capture" and not Path(row.source).is_dir():
             raise ValueError(f"{where}: source {row.source!r} is neither scan:<name>, procedural:<recipe>, a mesh file nor a capture directory")
     dup = df["id"][df["id"].duplicated()].tolist()

@@ -131,3 +131,40 @@ def write_csv(table: pd.DataFrame, path: str | Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     table.to_csv(tmp, float_format="%.6g")
     os.replace(tmp, path)
+
+
+# Captures table: column name -> (file, key); figures that need no ground truth, for any capture (real ones too).
+CAPTURE_METRICS = {
+    "frames": ("hand", "frames"),
+    "detection_rate": ("hand", "detection_rate"),
+    "side": ("hand", "side"),
+    "observed_fraction": ("hand", "observed_fraction"),  # frames with a tracked camera, the ones NeuS uses
+    "reprojection_error_px": ("hand", "reprojection_error_px_median"),
+    "width": ("frames", "width"),
+    "background": ("frames", "background"),  # photo | estimated
+    "background_unknown_fraction": ("frames", "background_unknown_fraction"),
+    "camera_motion_px": ("frames", "camera_motion_px"),
+    "moving_camera": ("frames", "moving_camera"),
+    "holdout_psnr_fg": ("neus", "holdout_psnr_fg"),  # held-out PSNR over the hand + object pixels, dB
+    "holdout_psnr_object": ("neus", "holdout_psnr_object"),
+}
+
+
+def captures_table(records: Mapping[str, Mapping[str, Mapping]], sheet: Mapping[str, Mapping]) -> pd.DataFrame:
+    """One row per object from {object: {'hand': fit metrics.json, 'frames': frames.json, 'neus': NeuS
+    metrics.json}}: tracking and reconstruction figures that need no ground truth, and ``valid``: false (with
+    the reason in ``note``) where the capture breaks the method's assumptions (a moving camera)."""
+    rows = {}
+    for obj, files in records.items():
+        row = {"name": sheet[obj]["name"]}
+        for column, (name, key) in CAPTURE_METRICS.items():
+            value = files[name].get(key)
+            row[column] = value if isinstance(value, (str, bool)) else _value(files[name], key)
+        moving = bool(files["frames"].get("moving_camera"))
+        row["valid"] = not moving
+        row["note"] = (f"the camera moves ({row['camera_motion_px']:.1f} px over the clip): the method assumes a still "
+                       f"camera, so this mesh is not a reconstruction" if moving else "")
+        rows[obj] = row
+    table = pd.DataFrame.from_dict(rows, orient="index", columns=["name", *CAPTURE_METRICS, "valid", "note"])
+    table.index.name = "object"
+    return table

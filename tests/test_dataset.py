@@ -81,6 +81,22 @@ def test_real_capture_directory_row(tmp_path):
     assert not is_synthetic(df.loc["mine", "source"]) and df.loc["mine", "has_gt"] == False  # noqa: E712
 
 
+def test_a_video_file_is_a_real_capture_and_missing_rows_can_be_skipped(tmp_path, capsys):
+    (tmp_path / "clip.mp4").write_bytes(b"")
+    sheet = tmp_path / "objects.tsv"
+    sheet.write_text(HEADER + f"clip\tClip\tdaily\tfalse\t{tmp_path / 'clip.mp4'}\n"
+                     + f"gone\tGone\tdaily\tfalse\t{tmp_path / 'gone.mp4'}\n")
+    with pytest.raises(ValueError, match=r"line 3 \('gone'\): video .*gone.mp4 does not exist"):
+        load_objects_sheet(sheet)
+    df = load_objects_sheet(sheet, skip_missing=True)
+    assert list(df.index) == ["clip"] and source_kind(df.loc["clip", "source"]) == "video"
+    assert not is_synthetic(df.loc["clip", "source"])
+    assert "left out (dataset.skip_missing) gone" in capsys.readouterr().err
+    sheet.write_text(HEADER + f"clip\tClip\tdaily\ttrue\t{tmp_path / 'clip.mp4'}\n")
+    with pytest.raises(ValueError, match="a video source has no ground truth"):
+        load_objects_sheet(sheet)
+
+
 def test_per_object_overrides_are_typed_and_applied(tmp_path):
     sheet = tmp_path / "objects.tsv"
     sheet.write_text(HEADER.rstrip("\n") + "\toverrides\n"

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hhor.tables import ablation_table, hand_tracking_table, read_json, table1, write_csv
+from hhor.tables import ablation_table, captures_table, hand_tracking_table, read_json, table1, write_csv
 
 SHEET = {"orange": {"name": "Orange", "subset": "daily"}, "cat": {"name": "Cat", "subset": "daily"},
          "david": {"name": "David", "subset": "sculpture"}}
@@ -65,3 +65,24 @@ def test_csv_round_trip_and_bad_json(tmp_path):
         read_json(bad)
     (tmp_path / "ok.json").write_text(json.dumps({"cd": 1}))
     assert read_json(tmp_path / "ok.json") == {"cd": 1}
+
+
+def test_captures_table_lists_every_object_with_what_needs_no_ground_truth():
+    sheet = {"fan": {"name": "Hand fan", "subset": "daily"}, "rc": {"name": "RC", "subset": "daily"}}
+    records = {
+        "fan": {"hand": {"frames": 100, "detection_rate": 1.0, "side": "right", "observed_fraction": 0.9,
+                         "reprojection_error_px_median": 6.5},
+                "frames": {"width": 640, "background": "estimated", "background_unknown_fraction": 0.14,
+                           "camera_motion_px": None, "moving_camera": False},
+                "neus": {"holdout_psnr_fg": 21.5, "holdout_psnr_object": 19.0}},
+        "rc": {"hand": {"frames": 57, "detection_rate": 0.93, "side": "right", "observed_fraction": 0.5,
+                        "reprojection_error_px_median": 20.0},
+               "frames": {"width": 480, "background": "estimated", "camera_motion_px": 14.0, "moving_camera": True},
+               "neus": {"holdout_psnr_fg": 12.0}},
+    }
+    t = captures_table(records, sheet)
+    assert list(t.index) == ["fan", "rc"] and t.loc["fan", "side"] == "right"
+    assert t.loc["fan", "holdout_psnr_fg"] == 21.5 and t.loc["fan", "reprojection_error_px"] == 6.5
+    assert np.isnan(t.loc["fan", "camera_motion_px"]) and np.isnan(t.loc["rc", "background_unknown_fraction"])
+    assert t.loc["fan", "valid"] and t.loc["fan", "note"] == ""
+    assert not t.loc["rc", "valid"] and "camera moves (14.0 px" in t.loc["rc", "note"]

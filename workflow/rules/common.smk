@@ -5,14 +5,14 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
-from hhor.dataset import is_synthetic, load_objects_sheet, object_section
+from hhor.dataset import is_synthetic, load_objects_sheet, object_section, source_kind
 from hhor.trees import METHOD_TREE, ORACLE_TREE, oracle_overlay, refuse_groundtruth_inputs
 from hhor.video import VIDEO_NAMES, find_background, find_video
 
 
 validate(config, schema="../schemas/config.schema.yaml")
 
-SHEET = load_objects_sheet(config["dataset"]["objects"])
+SHEET = load_objects_sheet(config["dataset"]["objects"], config["dataset"].get("skip_missing", False))
 validate(SHEET.assign(has_gt=SHEET["has_gt"].astype(bool)), schema="../schemas/objects.schema.yaml")
 
 _only = config["dataset"].get("only") or []
@@ -45,6 +45,8 @@ def capture_inputs(wildcards):
     root = capture_dir(wildcards.obj)
     if is_synthetic(SHEET.loc[wildcards.obj, "source"]):
         return {"video": f"{root}/video.mp4", "bg": f"{root}/bg.png"}
+    if source_kind(SHEET.loc[wildcards.obj, "source"]) == "video":  # a video alone: the background is estimated
+        return {"video": SHEET.loc[wildcards.obj, "source"]}
     video = find_video(root)
     if video is None:
         raise FileNotFoundError(f"object {wildcards.obj!r}: no video in {root}: expected one of {', '.join(VIDEO_NAMES)}")

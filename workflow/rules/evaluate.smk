@@ -10,7 +10,7 @@ TABLE_VARIANTS = {"table1": ["vanilla", "ours"], "ablation": [*NEUS_VARIANTS, *M
 
 
 wildcard_constraints:
-    table="table1|ablation|hand_tracking",
+    table="table1|ablation|hand_tracking|captures",
 
 
 def gt_mesh_of(obj):
@@ -107,6 +107,12 @@ def table_inputs(wildcards):
             "shared": expand("results/{obj}/eval/tracking.json", obj=TRACKING_OBJECTS),
             "per_frame": expand("results/{obj}/eval/tracking_per_frame.json", obj=TRACKING_OBJECTS),
         }
+    if wildcards.table == "captures":  # every object, real ones too: figures that need no ground truth
+        run = "{tree}/{obj}/neus/ours"
+        return {"hand": expand("results/{obj}/hand/metrics.json", obj=OBJECTS),
+                "frames": expand("results/{obj}/frames", obj=OBJECTS),
+                "neus": expand(f"{run}/metrics.json", tree=wildcards.tree, obj=OBJECTS),
+                "meshes": expand(f"{run}/object_filled.ply", tree=wildcards.tree, obj=OBJECTS)}
     return {"evaluations": expand("{tree}/{obj}/eval/{variant}.json", tree=wildcards.tree, obj=TABLE_OBJECTS,
                                   variant=TABLE_VARIANTS[wildcards.table])}
 
@@ -117,7 +123,7 @@ rule collect_tables:
     output:
         report("{tree}/{table}.csv", category="Tables", caption="../report/tables.rst"),
     params:
-        objects=lambda wc: TRACKING_OBJECTS if wc.table == "hand_tracking" else TABLE_OBJECTS,
+        objects=lambda wc: {"hand_tracking": TRACKING_OBJECTS, "captures": OBJECTS}.get(wc.table, TABLE_OBJECTS),
         variants=lambda wc: TABLE_VARIANTS.get(wc.table, []),
         sheet=SHEET[["name", "subset"]].to_dict("index"),
         # what NeuS was trained on, per object: written into table1 next to the scores

@@ -12,6 +12,7 @@ properties:
       objects: {type: string, description: "objects sheet (TSV)"}
       synthetic_root: {type: string}
       only: {type: array, items: {type: string}, default: []}
+      skip_missing: {type: boolean, default: false, description: "leave out rows whose mesh, video or capture is not there"}
   hand:
     type: object
     additionalProperties: false

@@ -1,4 +1,4 @@
-"""Snakemake adapter for rule collect_tables: results/{table1,ablation,hand_tracking}.csv."""
+"""Snakemake adapter for rule collect_tables: <tree>/{table1,ablation,captures}.csv, results/hand_tracking.csv."""
 import sys
 from itertools import product
 
@@ -6,13 +6,19 @@ sys.stderr = open(snakemake.log[0], "w")
 sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  # the traceback to the log,
                                           print(f"{kind.__name__}: {error}", file=sys.__stderr__))  # its last line to the console
 
-from hhor.tables import ablation_table, hand_tracking_table, read_json, table1, write_csv
+from pathlib import Path
+
+from hhor.tables import ablation_table, captures_table, hand_tracking_table, read_json, table1, write_csv
 
 table, objects, variants = snakemake.wildcards.table, snakemake.params.objects, snakemake.params.variants
 if table == "hand_tracking":
     shared = {o: read_json(p) for o, p in zip(objects, snakemake.input.shared)}
     per_frame = {o: read_json(p) for o, p in zip(objects, snakemake.input.per_frame)}
     result = hand_tracking_table(shared, per_frame, snakemake.params.sheet)
+elif table == "captures":
+    records = {o: {"hand": read_json(h), "frames": read_json(Path(f) / "frames.json"), "neus": read_json(n)}
+               for o, h, f, n in zip(objects, snakemake.input.hand, snakemake.input.frames, snakemake.input.neus)}
+    result = captures_table(records, snakemake.params.sheet)
 else:
     # expand() lists the files object-major, variant-minor: the same order as product(objects, variants).
     evaluations = {key: read_json(p) for key, p in zip(product(objects, variants), snakemake.input.evaluations)}
