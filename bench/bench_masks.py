@@ -9,7 +9,6 @@
 """
 
 import argparse
-import json
 import tempfile
 from pathlib import Path
 

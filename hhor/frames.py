@@ -40,7 +40,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hhor.config import FramesConfig
-from hhor.video import VIDEO_NAMES, find_background, find_video, iter_frames, open_video, read_image, write_image
+from hhor.video import find_background, iter_frames, open_video, read_image, require_video, write_image
 from hhor.viz import image_grid
 
 
@@ -224,13 +224,7 @@ def _agreement_picture(estimate: BackgroundEstimate) -> np.ndarray:
 
 def extract_frames(capture_dir: str | Path, out_dir: str | Path, cfg: FramesConfig = FramesConfig()) -> dict:
     """:func:`extract_video_frames` of the video and background photo (if any) found in ``capture_dir``."""
-    capture_dir = Path(capture_dir)
-    if not capture_dir.is_dir():
-        raise FileNotFoundError(f"capture directory {capture_dir} does not exist")
-    video = find_video(capture_dir)
-    if video is None:
-        raise FileNotFoundError(f"no video in {capture_dir}: expected one of {', '.join(VIDEO_NAMES)}")
-    return extract_video_frames(video, find_background(capture_dir), out_dir, cfg)
+    return extract_video_frames(require_video(capture_dir), find_background(capture_dir), out_dir, cfg)
 
 
 def extract_video_frames(video: str | Path, background: str | Path | None, out_dir: str | Path, cfg: FramesConfig = FramesConfig()) -> dict:

@@ -19,24 +19,15 @@ BACKGROUND_NAMES = ("bg.jpg", "bg.png", "bg.jpeg", "bg.JPG", "bg.PNG")
 GT_MESH_NAMES = ("gt_mesh.ply", "gt_mesh.obj", "gt_mesh.glb", "gt_mesh.gltf", "gt_mesh.off", "gt_mesh.stl")
 
 
-@dataclass(frozen=True)
-class CaptureFiles:
-    video: Path
-    background: Path
-
-
-def find_capture_files(capture_dir: str | Path) -> CaptureFiles:
-    """Locate the video and background photo of a capture, with a clear error when one is missing."""
+def require_video(capture_dir: str | Path) -> Path:
+    """The video of the capture directory ``capture_dir``, with a clear error when the directory or video is missing."""
     capture_dir = Path(capture_dir)
     if not capture_dir.is_dir():
         raise FileNotFoundError(f"capture directory {capture_dir} does not exist")
     video = find_video(capture_dir)
     if video is None:
         raise FileNotFoundError(f"no video in {capture_dir}: expected one of {', '.join(VIDEO_NAMES)}")
-    bg = find_background(capture_dir)
-    if bg is None:
-        raise FileNotFoundError(missing_background(capture_dir))
-    return CaptureFiles(video, bg)
+    return video
 
 
 def find_video(capture_dir: str | Path) -> Path | None:
@@ -47,12 +38,6 @@ def find_video(capture_dir: str | Path) -> Path | None:
 def find_background(capture_dir: str | Path) -> Path | None:
     """The empty-background photo of a capture (``bg.jpg|png``), or None when it has none."""
     return next((Path(capture_dir) / n for n in BACKGROUND_NAMES if (Path(capture_dir) / n).is_file()), None)
-
-
-def missing_background(capture_dir: str | Path) -> str:
-    """The error message for a capture without a background photo."""
-    return (f"no background photo in {capture_dir}: expected one of {', '.join(BACKGROUND_NAMES)} "
-            "(a photo of the empty scene taken from the same camera position)")
 
 
 def find_gt_mesh(capture_dir: str | Path) -> Path | None:

@@ -59,7 +59,7 @@ is auto); ``width``, ``height`` (int).
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
