@@ -23,7 +23,7 @@ import torch
 import trimesh
 
 from bench_neus_quality import capture_slip, neus_config
-from hhor.neus.trainer import build_trainer
+from hhor.neus.stage import build_trainer
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("--results", type=Path, default=Path("results"))

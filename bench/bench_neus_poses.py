@@ -37,7 +37,8 @@ from hhor.frames import extract_frames
 from hhor.hand.export import neus_cameras
 from hhor.neus.data import holdout_mask
 from hhor.neus.mesh import mesh_from_checkpoint
-from hhor.neus.trainer import RESUME_FILE, scene_trainer
+from hhor.neus.checkpoint import RESUME_FILE
+from hhor.neus.stage import scene_trainer
 
 
 def perturb(w2c: np.ndarray, deg: float, mm: float, seed: int = 0, centre: np.ndarray | None = None) -> np.ndarray:

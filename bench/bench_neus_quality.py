@@ -59,7 +59,8 @@ from hhor.neus.data import load_cameras
 from hhor.neus.mesh import mesh_from_checkpoint
 from hhor.neus.deformation import ObjectMotion
 from hhor.neus.poses import se3_exp, skew
-from hhor.neus.trainer import Trainer, scene_trainer
+from hhor.neus.stage import scene_trainer
+from hhor.neus.trainer import Trainer
 from hhor.post.fill import fill_holes
 from hhor.labels import OBJECT
 from hhor.post.split import split_object, submesh

@@ -19,7 +19,10 @@ from hhor.neus.renderer import neus_alpha, volume_weights
 from hhor.neus.poses import PoseRefinement, adjoint, se3_apply, se3_exp, skew
 from hhor.neus.sampler import GuidedRaySampler, hierarchical_samples, near_far_sphere, silhouette_band
 from hhor.neus.optim import RowSparseAdam
-from hhor.neus.trainer import Trainer, build_trainer, interpolate_frames, s_floor
+from hhor.neus.outputs import interpolate_frames
+from hhor.neus.schedules import s_floor
+from hhor.neus.stage import build_trainer
+from hhor.neus.trainer import Trainer
 
 torch.set_num_threads(2)
 
@@ -1067,7 +1070,7 @@ def test_forearm_pixels_are_drawn_as_background_or_never(tmp_path):
     """``forearm: unknown`` keeps the GT maps' forearm pixels out of every ray batch (what the forearm hides is
     not known to be empty); ``background`` draws them as background. Other forearm pixels are another scene to
     resume from, even where the labels are the same."""
-    from hhor.neus.trainer import training_fingerprint
+    from hhor.neus.checkpoint import training_fingerprint
 
     scene = toy_scene()
     forearm = torch.zeros(scene.labels.shape, dtype=torch.bool)

@@ -10,12 +10,15 @@ import torch
 from scipy.spatial import cKDTree
 
 from hhor.config import NeusConfig
-from hhor.neus import trainer as trainer_module
+from hhor.neus import outputs
 from hhor.neus.checkpoint import CHECKPOINT_FILE, RESUME_FILE, load_model
 from hhor.neus.data import holdout_mask, load_scene, load_training_views, toy_scene, write_cameras
 from hhor.neus.deformation import DeformationField, ObjectMotion
 from hhor.neus.mesh import extract_mesh, mesh_from_checkpoint
-from hhor.neus.trainer import OUTPUTS, VARIANTS, Trainer, build_trainer, train_variant
+from hhor.neus.outputs import OUTPUTS
+from hhor.neus.stage import build_trainer, train_variant
+from hhor.neus.trainer import Trainer
+from hhor.neus.variants import VARIANTS
 
 torch.set_num_threads(2)
 
@@ -101,7 +104,7 @@ def test_resume_state_stays_until_every_output_is_written(tmp_path, tiny_cfg, mo
     from it at its end, trains nothing, and writes the outputs."""
     trainer = Trainer(toy_scene(), replace(tiny_cfg, iterations=3), "vanilla", tmp_path)
     stats = trainer.train(progress_bar=False)
-    monkeypatch.setattr(trainer_module, "write_image", lambda path, image: None)
+    monkeypatch.setattr(outputs, "write_image", lambda path, image: None)
     with pytest.raises(RuntimeError, match=r"holdout.jpg not written .*resume.pt is kept"):
         trainer.write_outputs(stats)
     assert (tmp_path / RESUME_FILE).is_file()

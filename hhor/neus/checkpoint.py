@@ -1,8 +1,16 @@
-"""Saved NeuS trainings: the training fingerprint, the two files a training leaves, and :func:`load_model`.
+"""Saved NeuS trainings: the training fingerprint, the two files a training leaves, which of them a training goes on
+from (:func:`resume_state`, :func:`check_state`), and :func:`load_model`.
 
 ``resume.pt`` (:data:`RESUME_FILE`) is the whole resumable state of an unfinished training (model, pose corrections,
-optimiser moments, sampler and pose-polish state, RNG states, the running totals of time and losses); it is written
-every ``neus.checkpoint_every`` iterations and is not a rule output (:mod:`hhor.neus.trainer`).
+optimiser moments, sampler and pose-polish state, RNG states, the running totals of time and losses); the trainer
+(:mod:`hhor.neus.trainer`) writes it every ``neus.checkpoint_every`` iterations and at the end. It is not a rule
+output: Snakemake deletes a job's outputs before it runs the job again, so a killed ``train_neus`` job resumes where
+it stopped only from a file it does not know of. Writing the outputs (:func:`hhor.neus.outputs.write_outputs`)
+turns it into ``checkpoint.pt`` and deletes it only once every output is written, so a job that fails there reruns
+them without training again. Both files record the settings that shape the training and a digest of the scene
+(:func:`training_fingerprint`). A ``resume.pt`` of other settings or another scene is stale (the job reruns because
+they changed) and is dropped, so the training starts afresh; a finished ``checkpoint.pt`` of other settings is an
+error, not a result to reuse (:func:`resume_state`).
 
 ``checkpoint.pt`` (:data:`CHECKPOINT_FILE`) is the finished training, compact (:func:`compact_state`): what mesh
 extraction, renders and evaluation need — model weights, pose corrections (+ deformation codes and appearance
@@ -20,6 +28,7 @@ instead of 186.3 MB (``ours``); float32 without the moments would be ~57 MB.
 from __future__ import annotations
 
 import hashlib
+import sys
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -28,10 +37,9 @@ import torch
 
 from hhor.config import NeusConfig
 from hhor.neus.data import Scene
-from hhor.neus.deformation import make_deformation
-from hhor.neus.fields import make_field
 from hhor.neus.poses import PoseRefinement
-from hhor.neus.renderer import NeuSRenderer
+from hhor.neus.renderer import NeuSRenderer, make_renderer
+from hhor.neus.schedules import progress, s_floor
 
 RESUME_FILE = "resume.pt"  # the state of an unfinished training, beside the outputs (module doc)
 CHECKPOINT_FILE = "checkpoint.pt"  # the finished training, compact
@@ -103,6 +111,49 @@ def saved_config(state: dict, cfg: NeusConfig | None = None) -> NeusConfig:
     return replace(base, **settings)
 
 
+def resume_state(out_dir: Path, fingerprint: dict, device: torch.device, name: str) -> tuple[dict, Path] | None:
+    """The newest saved state of the training of ``fingerprint`` (:func:`training_fingerprint`) in ``out_dir`` and
+    its file, or None: ``resume.pt`` (unfinished) if its fingerprint matches (else it is stale: deleted, with a note
+    on stderr naming the training ``name``), then ``checkpoint.pt`` (finished; a mismatch raises). Checkpoints from
+    before the fingerprint are taken unchecked."""
+    partial, final = out_dir / RESUME_FILE, out_dir / CHECKPOINT_FILE
+    if partial.is_file():
+        state = torch.load(partial, map_location=device, weights_only=False)
+        differences = fingerprint_differences(state["fingerprint"], fingerprint)
+        if not differences:
+            return state, partial
+        print(f"{name}: {partial} was trained with other settings ({'; '.join(differences)}): "
+              f"deleted, training afresh", file=sys.stderr)
+        partial.unlink()
+    if final.is_file():
+        state = torch.load(final, map_location=device, weights_only=False)
+        differences = fingerprint_differences(state["fingerprint"], fingerprint) if "fingerprint" in state else []
+        if differences:
+            raise ValueError(f"checkpoint {final} was trained with other settings ({'; '.join(differences)}): delete it "
+                             f"to train afresh, or set them back")
+        return state, final
+    return None
+
+
+def check_state(state: dict, path: str | Path, variant: str, cfg: NeusConfig, deformation: bool) -> None:
+    """Refuse a saved ``state`` (read from ``path``) that a trainer of ``variant`` with ``cfg`` (and a deformation,
+    if ``deformation``) cannot go on from: another variant or backend, grid resolution or deformation model, or a
+    compact checkpoint (no optimiser state) short of ``neus.iterations``."""
+    if state["variant"] != variant or state["backend"] != cfg.backend:
+        raise ValueError(f"checkpoint {path} is of variant {state['variant']}/{state['backend']}, not {variant}/{cfg.backend}")
+    resolution = state.get("grid_resolution", 128)  # checkpoints from before the setting: the fixed 128
+    if cfg.backend == "grid" and resolution != cfg.grid_resolution:
+        raise ValueError(f"checkpoint {path} has a grid of resolution {resolution}, the config says neus.grid_resolution "
+                         f"{cfg.grid_resolution}: delete the checkpoint to train afresh, or set it back")
+    model = state.get("deformation_model", cfg.deformation_model)  # older checkpoints: not recorded
+    if deformation and model != cfg.deformation_model:
+        raise ValueError(f"checkpoint {path} has deformation model {model!r}, the config says neus.deformation_model "
+                         f"{cfg.deformation_model!r}: delete the checkpoint to train afresh, or set it back")
+    if "optimizer" not in state and int(state["iteration"]) < cfg.iterations:  # compact: nothing to go on with
+        raise ValueError(f"checkpoint {path} is a finished training's (no optimiser state) at iteration {state['iteration']}, "
+                         f"short of neus.iterations {cfg.iterations}: delete it to train afresh")
+
+
 @dataclass
 class TrainedModel:
     """A saved training restored for use (:func:`load_model`).
@@ -127,8 +178,6 @@ def load_model(path: str | Path, device: torch.device | str = "cpu", cfg: NeusCo
     """Restore the model of a ``checkpoint.pt`` (compact) or ``resume.pt`` on ``device``: only the renderer (field,
     deformation, appearance) and the pose corrections are built — no optimiser, sampler or scene. ``cfg`` fills the
     settings a file from before the config was recorded does not have (:func:`saved_config`)."""
-    from hhor.neus.trainer import s_floor  # the trainer imports this module
-
     path = Path(path)
     try:
         state = torch.load(path, map_location=device, weights_only=False)
@@ -139,13 +188,8 @@ def load_model(path: str | Path, device: torch.device | str = "cpu", cfg: NeusCo
     cfg = saved_config(state, cfg)
     weights = state["model"]
     n = weights["appearance.weight"].shape[0]
-    field = make_field(cfg.backend, grid_resolution=cfg.grid_resolution)
-    deformation = None
-    if any(k.startswith("deformation.") for k in weights):
-        deformation = make_deformation(state.get("deformation_model", cfg.deformation_model), n)
-    renderer = NeuSRenderer(field, n, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
-                            up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight, eikonal_fraction=cfg.eikonal_fraction,
-                            gate_resolution=cfg.gate_resolution)
+    deformation = state.get("deformation_model", cfg.deformation_model) if any(k.startswith("deformation.") for k in weights) else None
+    renderer = make_renderer(cfg, n, deformation)
     try:
         renderer.load_state_dict(weights)  # float16 tables are cast to the parameters' float32
     except RuntimeError as err:
@@ -154,8 +198,7 @@ def load_model(path: str | Path, device: torch.device | str = "cpu", cfg: NeusCo
     gate = state.get("gate_volume")
     renderer.gate_volume = gate.to(device, torch.float32) if gate is not None and gate.shape[-1] == cfg.gate_resolution else None
     iteration = int(state.get("iteration", 0))
-    progress = min(iteration / max(cfg.iterations, 1), 1.0)
-    renderer.s_floor = s_floor(progress, float(np.exp(10.0 * cfg.variance_init)), cfg.s_end, cfg.s_until)
+    renderer.s_floor = s_floor(progress(iteration, cfg.iterations), float(np.exp(10.0 * cfg.variance_init)), cfg.s_end, cfg.s_until)
     poses = None
     if state.get("poses") is not None:
         poses = PoseRefinement(n).to(device)

@@ -225,6 +225,16 @@ def sphere_footprint(K: torch.Tensor, c2w: torch.Tensor, hw: tuple[int, int], ra
     return out
 
 
+def training_pixels(scene: Scene, forearm_unknown: bool = False) -> np.ndarray:
+    """(N_train, H, W) bool: the pixels of ``scene``'s training frames that rays may be drawn from: those whose rays
+    cross the bounding sphere (:func:`sphere_footprint`), less the forearm's when ``forearm_unknown``
+    (``neus.forearm: unknown``: what the forearm hides is not background)."""
+    eligible = sphere_footprint(scene.K, scene.c2w[scene.train_ids], scene.hw)
+    if forearm_unknown and scene.forearm is not None:
+        eligible &= ~scene.forearm[scene.train_ids].numpy()
+    return eligible
+
+
 def look_at_origin(centre: np.ndarray) -> np.ndarray:
     """Camera-to-world (4, 4) of a camera at ``centre`` (3,) looking at the origin: z forward, x right of it
     against the world's y axis, y = z × x."""

@@ -16,6 +16,9 @@ import torch
 import trimesh
 from skimage.measure import marching_cubes
 
+from hhor.neus.checkpoint import load_model
+from hhor.neus.data import load_training_views
+
 
 
 @torch.no_grad()
@@ -141,9 +144,6 @@ def mesh_from_checkpoint(checkpoint: str | Path, out_path: str | Path, cfg, fram
     ``cameras.npz`` that ``train_neus`` writes beside the checkpoint unless given; the frames held out as in
     training); ``"head"`` uses the semantic head alone.
     """
-    from hhor.neus.checkpoint import load_model
-    from hhor.neus.data import load_training_views
-
     trained = load_model(checkpoint, "cpu", cfg)
     views = None
     if cfg.mesh_labels == "views":

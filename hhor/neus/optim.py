@@ -15,6 +15,9 @@ import numpy as np
 import torch
 from numba import njit, prange
 
+from hhor.config import NeusConfig
+from hhor.neus.deformation import ObjectMotion
+
 
 @njit(parallel=True, cache=True)
 def _adam_rows(p, state, rows, g, lr, b1, b2, eps):
@@ -117,3 +120,23 @@ class RowSparseAdam(torch.optim.Optimizer):
                 denom = (v / (1 - b2**kk)).sqrt_().add_(eps)
                 p.addcdiv_(m, denom, value=-lr / (1 - b1**kk))
         return None
+
+
+def make_optimizer(model: torch.nn.Module, poses: torch.nn.Module | None, cfg: NeusConfig) -> RowSparseAdam:
+    """The :class:`RowSparseAdam` (β = (0.9, 0.99), ε = 1e-15) of a NeuS training of the renderer ``model`` and the
+    pose corrections ``poses`` (None: none), one named group each: ``net`` (every other parameter, ``neus.lr``),
+    ``grid`` (the grid backend's feature tables, ``neus.grid_lr``, row-sparse), ``motion`` (the object's per-frame
+    twists of an ``object_rigid`` deformation) and ``pose`` (the corrections), both ``neus.pose_lr`` with decay
+    ``neus.pose_decay``: the object's twists are per-frame se(3) like the pose corrections."""
+    grid_params = [p for name, p in model.named_parameters() if name.endswith("grid.table")]
+    motion = model.deformation
+    motion_params = list(motion.parameters()) if isinstance(motion, ObjectMotion) else []
+    own_group = {id(p) for p in grid_params + motion_params}
+    groups = [{"params": [p for p in model.parameters() if id(p) not in own_group], "lr": cfg.lr, "name": "net"}]
+    if grid_params:
+        groups.append({"params": grid_params, "lr": cfg.grid_lr, "name": "grid", "row_sparse": True})
+    if motion_params:
+        groups.append({"params": motion_params, "lr": cfg.pose_lr, "name": "motion", "decay": cfg.pose_decay})
+    if poses is not None:
+        groups.append({"params": list(poses.parameters()), "lr": cfg.pose_lr, "name": "pose", "decay": cfg.pose_decay})
+    return RowSparseAdam(groups, betas=(0.9, 0.99), eps=1e-15)

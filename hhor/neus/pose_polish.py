@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 import torch
 
-from hhor.neus.data import Scene, sphere_footprint
+from hhor.neus.data import Scene, pixel_rays, sphere_footprint
 from hhor.neus.poses import se3_exp, skew
 from hhor.neus.sampler import silhouette_band
 
@@ -170,6 +170,23 @@ class PosePolish:
             with torch.no_grad():
                 xi[ids] = (self.total / self.count).to(xi)
         return {"kept": kept / max(len(self.scene.train_ids), 1), "cost": cost_sum / max(n_rays, 1)}
+
+    def round_against(self, model: torch.nn.Module, K: torch.Tensor, c2w: torch.Tensor, xi: torch.Tensor, k: int,
+                      cos_anneal_ratio: float) -> dict[str, float]:
+        """Round ``k`` (:meth:`round`) of the corrections ``xi`` (N, 6) against the frozen scene ``model`` (a
+        :class:`~hhor.neus.renderer.NeuSRenderer`, its parameters without gradients for the round), rendered through
+        intrinsics ``K`` and the cameras ``c2w`` (N, 4, 4) · exp(twist) at ``cos_anneal_ratio``, without sample jitter."""
+        model.requires_grad_(False)
+
+        def render(frame, u, v, twists):
+            rays_o, rays_d = pixel_rays(K, c2w[frame] @ se3_exp(twists), u, v)
+            out = model(rays_o, rays_d, frame, cos_anneal_ratio=cos_anneal_ratio, perturb=False)
+            return torch.cat([out["rgb"], out["opacity"]], -1)
+
+        try:
+            return self.round(render, xi, k)
+        finally:
+            model.requires_grad_(True)
 
     def state_dict(self) -> dict:
         return {"lambda": self.lam.copy(), "total": self.total.clone(), "count": self.count, "rounds": self.rounds}

@@ -13,8 +13,9 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from hhor.neus.deformation import DeformationField, ObjectMotion, hutchinson_divergence
-from hhor.neus.fields import Field
+from hhor.config import NeusConfig
+from hhor.neus.deformation import DeformationField, ObjectMotion, hutchinson_divergence, make_deformation
+from hhor.neus.fields import Field, make_field
 from hhor.neus.sampler import hierarchical_samples, near_far_sphere, skip_mask, transmittance
 
 BACKGROUND_LOGITS = (10.0, 0.0, 0.0)  # semantic "colour" of empty space: background
@@ -195,3 +196,14 @@ class NeuSRenderer(nn.Module):
             out["divergence"] = hutchinson_divergence(lambda p: self.warp(p, ids) - p, x)
             out["divergence_weights"] = weights.reshape(-1)[pick].detach()
         return out
+
+
+def make_renderer(cfg: NeusConfig, n_frames: int, deformation_model: str | None = None) -> NeuSRenderer:
+    """The :class:`NeuSRenderer` of the ``neus`` config ``cfg`` for ``n_frames`` frames: its field
+    (``neus.backend``), then a deformation of ``deformation_model`` (:func:`~hhor.neus.deformation.make_deformation`;
+    None: none), then the renderer, in this order (their random initialisations draw on torch's RNG)."""
+    field = make_field(cfg.backend, grid_resolution=cfg.grid_resolution)
+    deformation = None if deformation_model is None else make_deformation(deformation_model, n_frames)
+    return NeuSRenderer(field, n_frames, deformation, variance_init=cfg.variance_init, n_samples=cfg.n_samples, n_importance=cfg.n_importance,
+                        up_sample_steps=cfg.up_sample_steps, skip_weight=cfg.skip_weight, eikonal_fraction=cfg.eikonal_fraction,
+                        gate_resolution=cfg.gate_resolution)

@@ -8,6 +8,8 @@ import cv2
 import numpy as np
 import torch
 
+from hhor.neus.schedules import guided_fractions, progress
+
 
 @torch.no_grad()
 def near_far_sphere(rays_o: torch.Tensor, rays_d: torch.Tensor, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -193,8 +195,7 @@ class GuidedRaySampler:
         """(3,) class fractions at ``step`` (default: the current one)."""
         if self.start is None:
             return self.share.copy()
-        p = min((self.step if step is None else step) / self.total_steps, 1.0)
-        f = (1 - p) * self.start + p * self.end
+        f = guided_fractions(progress(self.step if step is None else step, self.total_steps), self.start, self.end)
         f = f * np.array([len(c) > 0 for c in self.by_class])
         return f / f.sum()
 
@@ -222,3 +223,21 @@ class GuidedRaySampler:
     def load_state_dict(self, state: dict) -> None:
         self.step = int(state["step"])
         self.generator.set_state(state["rng"])
+
+
+def training_sampler(labels: np.ndarray, total_steps: int, seed: int, eligible: np.ndarray | None, guided: bool,
+                     band_px: float = 0.0) -> GuidedRaySampler:
+    """The ray sampler of a training on the training frames' ``labels`` (N, H, W): ``guided`` (the default
+    fractions; background rays from the :func:`silhouette_band` of ``band_px`` pixels when ``band_px`` > 0) or
+    uniform over the ``eligible`` pixels.
+
+    A deviation from the paper's release: the guided batches draw their background rays from a band around the
+    hand+object silhouette (``neus.background_band``, a fraction of the frame's smaller side), not from all the
+    background: the few late background rays otherwise rarely cross the gaps between fingers and object, and those
+    gaps filled with surface (default profile, object part's Chamfer in % of the diagonal: orange 3.2 -> 2.3, mean
+    of 4 objects 2.3 -> 2.0; docs/results/neus.md). The band's rays carry the band's own π, so the weighted losses
+    stay those of uniform sampling over it."""
+    if not guided:
+        return GuidedRaySampler(labels, total_steps, seed=seed, eligible=eligible, background_pool=None, start=None, end=None)
+    pool = silhouette_band(labels, band_px) if band_px > 0 else None
+    return GuidedRaySampler(labels, total_steps, seed=seed, eligible=eligible, background_pool=pool)

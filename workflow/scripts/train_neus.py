@@ -8,7 +8,7 @@ sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  
 from pathlib import Path
 
 from hhor.config import NeusConfig, section
-from hhor.neus.trainer import train_variant
+from hhor.neus.stage import train_variant
 
 train_variant(snakemake.input.frames, Path(snakemake.input.cameras).parent, snakemake.input.semantics, Path(snakemake.output.checkpoint).parent,
               snakemake.wildcards.variant, section(NeusConfig, snakemake.params.neus, "neus"), threads=snakemake.threads)
