@@ -19,9 +19,9 @@ def test_shipped_sheet_is_35_objects_with_14_packaged_scans(tmp_path, monkeypatc
     gt = sheet[sheet.has_gt]
     assert sorted(gt.name) == sorted(
         ["YCB Orange", "YCB Lemon", "YCB Peach", "YCB Pear", "YCB Tuna Fish Can", "YCB Pudding Box", "YCB Gelatin Box",
-         "YCB Tomato Soup Can", "YCB Lego Duplo", "Beethoven", "Eagle", "Horse Head", "Jenner", "Rhino"]
+         "YCB Tomato Soup Can", "YCB Lego Duplo", "Beethoven", "Eagle", "Jenner", "Pan", "Rhino"]
     )
-    assert set(gt[gt.subset == "sculpture"].index) == {"beethoven", "eagle", "horse_head", "jenner", "rhino"}
+    assert set(gt[gt.subset == "sculpture"].index) == {"beethoven", "eagle", "jenner", "pan", "rhino"}
     assert (gt[gt.subset == "daily"].index.str.startswith("ycb_")).sum() == 9
     assert all(source_kind(s) == "scan" and is_synthetic(s) for s in gt.source)
     package = Path(hhor.__file__).resolve().parent

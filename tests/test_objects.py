@@ -17,6 +17,7 @@ from hhor.capture.objects import (
     fbm,
     make_object,
     mesh_sdf,
+    openness,
     object_vertex_colors,
     sphere,
     value_noise,
@@ -26,7 +27,7 @@ from hhor.data import SCANS_DIR, scan_names, scan_path
 
 SHARED_OBJECTS = Path(__file__).resolve().parents[1].parent / "shared" / "objects"
 PACKAGED_SCANS = [
-    "scan_beethoven", "scan_eagle", "scan_horse_head", "scan_jenner", "scan_rhino",
+    "scan_beethoven", "scan_eagle", "scan_jenner", "scan_pan", "scan_rhino",
     "ycb_005_tomato_soup_can", "ycb_007_tuna_fish_can", "ycb_008_pudding_box", "ycb_009_gelatin_box", "ycb_014_lemon",
     "ycb_015_peach", "ycb_016_pear", "ycb_017_orange", "ycb_073-a_lego_duplo",
 ]  # fmt: skip
@@ -246,3 +247,23 @@ def test_bad_inputs_name_the_file_and_the_problem(tmp_path):
         make_object(str(millimetres), size=3.0)
     with pytest.raises(ValueError, match="pingpong.*size=-1"):
         make_object("procedural:pingpong", size=-1)
+
+
+def test_degenerate_mesh_sources_are_refused_and_open_ones_warned(tmp_path, capsys):
+    single = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], [[0, 1, 2]])
+    single.export(tmp_path / "triangle.ply")
+    with pytest.raises(ValueError, match=r"triangle.ply: 1 faces, too few"):
+        make_object(str(tmp_path / "triangle.ply"))
+    plane = trimesh.creation.box(extents=[0.1, 0.1, 1e-5])
+    plane.export(tmp_path / "plane.ply")
+    with pytest.raises(ValueError, match=r"plane.ply: the mesh has no volume"):
+        make_object(str(tmp_path / "plane.ply"))
+    sphere = trimesh.creation.icosphere(3, radius=0.05)
+    hemisphere = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] > 0])
+    hemisphere.export(tmp_path / "hemisphere.ply")
+    make_object(str(tmp_path / "hemisphere.ply"))
+    assert "hemisphere.ply: WARNING: the mesh is open" in capsys.readouterr().err
+    sphere.export(tmp_path / "sphere.ply")
+    make_object(str(tmp_path / "sphere.ply"))
+    assert "open" not in capsys.readouterr().err
+    assert openness(sphere) == 0 and 2.5 < openness(hemisphere) < 3.2

@@ -15,6 +15,7 @@ smooth unions, a marching-cubes mesher and a lathe (surface of revolution).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,10 +118,42 @@ def _load_file(path: Path) -> ObjectAsset:
         raise ValueError(f"{path}: file holds no triangles")
     if not np.isfinite(mesh.vertices).all():
         raise ValueError(f"{path}: vertex coordinates are not finite")
+    check_solid(mesh, str(path))
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
     name = path.parent.name if path.stem in _GENERIC_STEMS else path.stem
     albedo, textured = _file_albedo(mesh)
     return ObjectAsset(name, mesh, albedo, specular=0.2 if textured else 0.05, textured=textured)
+
+
+MIN_FACES = 4  # a tetrahedron
+MIN_THICKNESS = 1e-2  # smallest / largest extent below which a mesh has no volume to reconstruct
+MAX_OPENNESS = 0.5  # boundary length / sqrt(area) above which a mesh is open (a hemisphere: 2.9; a scan's pinholes: < 0.1)
+
+
+def openness(mesh: trimesh.Trimesh) -> float:
+    """Total length of the boundary edges (shared by one face, after merging coincident vertices) over ``√area``:
+    0 for a closed surface, small for a scan's pinholes, about 2.9 for a hemisphere."""
+    g = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    g.merge_vertices(merge_tex=True, merge_norm=True)
+    edges, count = np.unique(g.edges_sorted, axis=0, return_counts=True)
+    boundary = edges[count == 1]
+    length = np.linalg.norm(g.vertices[boundary[:, 0]] - g.vertices[boundary[:, 1]], axis=1).sum()
+    return float(length / np.sqrt(g.area)) if g.area > 0 else float("inf")
+
+
+def check_solid(mesh: trimesh.Trimesh, where: str) -> None:
+    """Refuse a mesh source with too few faces or no volume (ValueError naming ``where``); warn on stderr when it is
+    open, since its holes are part of the ground truth a reconstruction is scored against."""
+    if len(mesh.faces) < MIN_FACES:
+        raise ValueError(f"{where}: {len(mesh.faces)} faces, too few for an object (at least {MIN_FACES})")
+    extents = np.sort(mesh.extents)
+    if not extents[0] > MIN_THICKNESS * extents[-1]:
+        raise ValueError(f"{where}: the mesh has no volume (extents {np.round(extents, 4).tolist()} m): a flat "
+                         "surface cannot be a held object")
+    opening = openness(mesh)
+    if opening > MAX_OPENNESS:
+        print(f"{where}: WARNING: the mesh is open (boundary length {opening:.2f} x sqrt(area)); the reconstruction "
+              "will be closed where it is not, and scored against it as it is", file=sys.stderr)
 
 
 def _file_albedo(mesh: trimesh.Trimesh) -> tuple[AlbedoFn, bool]:
