@@ -28,7 +28,8 @@ from hhor.eval.geometry import kabsch_umeyama
 from hhor.eval.hand import camera_centres, score_fit
 from hhor.frames import extract_frames, load_frames
 from hhor.hand.export import write_fit
-from hhor.hand.fit import fit_hand, fit_intrinsics, fit_sequence, refine_fit, with_cameras
+from hhor.hand.fit import fit_intrinsics, fit_sequence, refine_fit, with_cameras
+from hhor.hand.stage import fit_hand
 from hhor.hand.keypoints import Keypoints, detect_keypoints, groundtruth_keypoints
 from hhor.hand.model import load_hand_model
 

@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 
 from hhor.hand.fit import HandFit
+from hhor.video import write_image
+from hhor.viz import image_grid
 
 
 def bounding_sphere(vertices: np.ndarray, margin: float = 1.5) -> tuple[np.ndarray, float]:
@@ -79,8 +81,6 @@ def draw_mesh(rgb: np.ndarray, vertices_cam: np.ndarray, faces: np.ndarray, K: n
 
 def fit_picture(frames: np.ndarray, fit: HandFit, count: int = 8) -> np.ndarray:
     """Contact sheet: the fitted hand over ``count`` frames, captioned with the reprojection error."""
-    from hhor.viz import image_grid
-
     pick = np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int)
     images, captions = [], []
     for i in pick:
@@ -92,8 +92,6 @@ def fit_picture(frames: np.ndarray, fit: HandFit, count: int = 8) -> np.ndarray:
 
 def write_fit(out_dir: str | Path, fit: HandFit, frames: np.ndarray, sphere_margin: float = 1.5) -> None:
     """Write fit.npz, cameras.npz, cameras_sphere.npz and fit.jpg into ``out_dir``."""
-    from hhor.video import write_image
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fields = {k: v for k, v in vars(fit).items() if isinstance(v, np.ndarray)}

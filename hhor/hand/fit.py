@@ -38,10 +38,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -49,7 +47,8 @@ import torch
 from scipy.spatial.transform import Rotation, Slerp
 
 from hhor.camera import default_intrinsics, project
-from hhor.config import FitConfig, HandConfig, MasksConfig
+from hhor.config import FitConfig, MasksConfig
+from hhor.hand.bundle import refine_cameras
 from hhor.hand.keypoints import Keypoints
 from hhor.hand.model import NUM_BETAS, NUM_POSE, HandLayer, HandModelData, axis_angle_to_matrix
 
@@ -400,8 +399,6 @@ def with_cameras(fit: HandFit, R: np.ndarray, T: np.ndarray, kp: Keypoints) -> H
 def refine_fit(fit: HandFit, kp: Keypoints, frames: np.ndarray, bg: np.ndarray, cfg: FitConfig, masks_cfg: MasksConfig) -> tuple[HandFit, dict]:
     """The fit with its observed cameras refined by :func:`hhor.hand.bundle.refine_cameras` (the unobserved ones
     interpolated again, keypoints and errors recomputed) and the refinement's summary."""
-    from hhor.hand.bundle import refine_cameras
-
     start = time.perf_counter()
     hand_kp = canonical(fit.keypoints, fit.R, fit.T)
     R, T, info = refine_cameras(frames, bg, fit.K, fit.R, fit.T, fit.observed, hand_kp, kp.keypoints, kp.confidence, cfg, masks_cfg)
@@ -418,49 +415,3 @@ def fit_intrinsics(width: int, height: int, cfg: FitConfig) -> np.ndarray:
     if cfg.focal_px is not None:
         K[0, 0] = K[1, 1] = cfg.focal_px
     return K
-
-
-def fit_hand(
-    keypoints_path: str | Path, frames_dir: str | Path, out_dir: str | Path, cfg: FitConfig = FitConfig(),
-    hand_cfg: HandConfig = HandConfig(), min_detected_fraction: float = 0.5, masks_cfg: MasksConfig = MasksConfig(),
-) -> dict:  # fmt: skip
-    """Rule ``fit_hand``: fit, write the files of :mod:`hhor.hand.export` and ``metrics.json``; returns the metrics.
-
-    ``metrics.json`` holds the fit's own figures (detection rate, reprojection error against the detections,
-    observed fraction, time); its scores against a synthetic capture's ground truth are the scoring rule's
-    (:func:`hhor.eval.hand.score_fit`).
-    """
-    from hhor.frames import load_frames
-    from hhor.hand.export import write_fit
-    from hhor.hand.keypoints import require_hand
-    from hhor.hand.model import load_hand_model
-
-    frames, bg, meta = load_frames(frames_dir)
-    kp = Keypoints.load(keypoints_path)
-    n, h, w = frames.shape[:3]
-    if len(kp.detected) != n:
-        raise ValueError(f"{keypoints_path} has keypoints for {len(kp.detected)} frames but {frames_dir} has {n}")
-    if (kp.width, kp.height) != (w, h):
-        raise ValueError(f"{keypoints_path} is for {kp.width}x{kp.height} images but {frames_dir} holds {w}x{h}")
-    side = hand_cfg.resolve(kp.side, str(keypoints_path))  # auto: the side detect_keypoints decided
-    require_hand(kp.detected, str(frames_dir), min_detected_fraction)
-    K = fit_intrinsics(w, h, cfg)
-    fit = fit_sequence(kp, load_hand_model(hand_cfg.model_path, side), K, cfg)
-    features = None
-    if cfg.refine_features:
-        fit, features = refine_fit(fit, kp, frames, bg, cfg, masks_cfg)
-    write_fit(out_dir, fit, frames, cfg.sphere_margin)
-    metrics = {
-        "frames": n,
-        "detection_rate": kp.detection_rate,
-        "detector": kp.detector,
-        "side": side,
-        "observed_fraction": float(np.mean(fit.observed)),
-        "reprojection_error_px_median": float(np.nanmedian(fit.reprojection_error)),
-        "fit_seconds": fit.seconds,
-        "share_hand_params": cfg.share_hand_params,
-        "energy": fit.energy,
-        "feature_refinement": features,
-    }
-    (Path(out_dir) / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    return metrics

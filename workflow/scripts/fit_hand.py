@@ -9,7 +9,7 @@ sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  
 import torch
 
 from hhor.config import FitConfig, HandConfig, KeypointsConfig, MasksConfig, section
-from hhor.hand.fit import fit_hand
+from hhor.hand.stage import fit_hand
 
 torch.set_num_threads(snakemake.threads)
 fit_hand(
