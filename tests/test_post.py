@@ -183,3 +183,15 @@ def test_fill_rejects_an_unknown_method():
     holed, _ = _holed_sphere()
     with pytest.raises(ValueError, match="fill_method"):
         fill_holes(holed, replace(FAST, fill_method="meshlab"))
+
+
+def test_fair_fill_closes_holes_that_touch_at_a_vertex():
+    """Two holes sharing one vertex (a boundary through it twice, as a ragged hand/object cut leaves): closed."""
+    sphere = trimesh.creation.icosphere(2, radius=0.05)
+    v = 0
+    fan = np.flatnonzero((sphere.faces == v).any(1))
+    shares_edge = lambda a, b: len(set(sphere.faces[a]) & set(sphere.faces[b])) == 2  # noqa: E731
+    second = next(f for f in fan[1:] if not shares_edge(fan[0], f))
+    pinched = trimesh.Trimesh(sphere.vertices, np.delete(sphere.faces, [fan[0], second], axis=0), process=False)
+    filled, info = fill_holes_with_info(pinched, PostConfig(fill_method="fair"))
+    assert not pinched.is_watertight and filled.is_watertight and info["watertight"]

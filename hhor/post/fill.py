@@ -33,8 +33,8 @@ farther from the GT than the split part on 5 of the 8 bench meshes.
 The faired fill (``fair_rings: 2``) gave the lower canonical Chamfer on 7 of those 8 meshes (mean 1.73 → 1.42 %)
 and on 25 of the 28 quick-profile meshes of table1 (means 5.3 → 3.8 % ``vanilla``, 5.7 → 4.4 % ``ours``).
 
-Both: the result's ``watertight`` flag (trimesh: every edge shared by exactly two faces, consistently wound) is
-reported; it is False only if closing failed (e.g. a non-manifold boundary) or ``close_holes`` is off (Poisson).
+Both: the result is watertight (trimesh: every edge shared by exactly two faces, consistently wound), or the fill
+fails with an error naming the mesh; only ``close_holes: false`` (Poisson) may leave it open.
 Vertex colours come from the nearest input vertex. All in the input's frame and units (metres, hand-canonical frame).
 """
 
@@ -112,11 +112,14 @@ def close_holes(mesh: trimesh.Trimesh, refine_edge: float | None = None) -> trim
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(mesh.vertices, np.float64), face_matrix=np.asarray(mesh.faces, np.int32)))
     ms.meshing_repair_non_manifold_edges()
+    ms.meshing_repair_non_manifold_vertices()  # a boundary through one vertex twice is no loop close_holes closes
     refine = {} if refine_edge is None else {"refinehole": True, "refineholeedgelen": pymeshlab.PureValue(float(refine_edge))}
     # refinement works on the selected new faces
     ms.meshing_close_holes(maxholesize=boundary + 10, selfintersection=False, newfaceselected=refine_edge is not None, **refine)
     m = ms.current_mesh()
-    return trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True, validate=False)
+    closed = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)  # no merge: a split vertex stays split
+    closed.remove_unreferenced_vertices()
+    return closed
 
 
 def uniform_laplacian(mesh: trimesh.Trimesh) -> sp.csr_matrix:
@@ -204,6 +207,10 @@ def fill_holes_with_info(mesh: trimesh.Trimesh, cfg: PostConfig) -> tuple[trimes
         out, details = poisson_fill(mesh, cfg, diag)
     else:
         raise ValueError(f"post.fill_method must be 'fair' or 'poisson', not {cfg.fill_method!r}")
+    if not out.is_watertight and (cfg.fill_method == "fair" or cfg.close_holes):
+        edges, count = np.unique(np.sort(out.edges, axis=1), axis=0, return_counts=True)
+        raise ValueError(f"the filled mesh is not closed ({int((count == 1).sum())} boundary edges, "
+                         f"{int((count > 2).sum())} edges of more than two faces): the holes could not be filled")
     if out.is_watertight and out.volume < 0:
         out.invert()
     src = mesh.visual.vertex_colors if mesh.visual.kind == "vertex" else np.full((len(mesh.vertices), 4), [180, 180, 180, 255])
