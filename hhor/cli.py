@@ -6,12 +6,14 @@ import argparse
 import json
 import sys
 
+from hhor import __version__
 from hhor.config import ConfigError, load_config, stage_config
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="hhor", description=__doc__)
     parser.add_argument("--config", default="config/config.yaml", help="pipeline config file (default: %(default)s)")
+    parser.add_argument("--version", action="version", version=f"hhor {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     syn = sub.add_parser("synthesize", help="render a synthetic capture")
     syn.add_argument("source", help="scan:<name> (a packaged real scan, e.g. scan:ycb_017_orange), procedural:<recipe> or a mesh file")
@@ -25,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     split.add_argument("in_ply")
     split.add_argument("out_ply")
     split.add_argument("--preview", help="preview JPEG (default: next to out_ply)")
-    fill = sub.add_parser("fill-mesh", help="object mesh -> watertight hole-filled mesh (screened Poisson)")
+    fill = sub.add_parser("fill-mesh", help="object mesh -> watertight hole-filled mesh (post.fill_method: faired patches or screened Poisson)")
     fill.add_argument("in_ply")
     fill.add_argument("out_ply")
     fill.add_argument("--preview", help="preview JPEG (default: next to out_ply)")
