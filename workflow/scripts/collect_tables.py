@@ -1,10 +1,9 @@
 """Snakemake adapter for rule collect_tables: <tree>/{table1,ablation,captures}.csv, results/hand_tracking.csv."""
-import sys
 from itertools import product
 
-sys.stderr = open(snakemake.log[0], "w")
-sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  # the traceback to the log,
-                                          print(f"{kind.__name__}: {error}", file=sys.__stderr__))  # its last line to the console
+from hhor.logs import send_stderr_to
+
+send_stderr_to(snakemake.log[0])
 
 from pathlib import Path
 

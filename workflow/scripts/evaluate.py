@@ -1,9 +1,8 @@
 """Snakemake adapter for rule evaluate."""
-import sys
 
-sys.stderr = open(snakemake.log[0], "w")
-sys.excepthook = lambda kind, error, tb: (sys.__excepthook__(kind, error, tb),  # the traceback to the log,
-                                          print(f"{kind.__name__}: {error}", file=sys.__stderr__))  # its last line to the console
+from hhor.logs import send_stderr_to
+
+send_stderr_to(snakemake.log[0])
 
 from hhor.config import EvalConfig, section
 from hhor.eval.evaluate import evaluate_object
