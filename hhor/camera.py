@@ -42,6 +42,13 @@ def pixel_rays(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def world_to_camera(R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Per-frame rotations (N, 3, 3) and translations (N, 3) -> world-to-camera transforms (N, 4, 4)."""
+    out = np.tile(np.eye(4), (len(R), 1, 1))
+    out[:, :3, :3], out[:, :3, 3] = R, T
+    return out
+
+
 def rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Stack a rotation (3, 3) and translation (3,) into a 4x4 transform."""
     T = np.eye(4)

@@ -90,13 +90,11 @@ def applied_scale(width: int, height: int, cfg: FramesConfig) -> float:
 
 class BackgroundEstimate(NamedTuple):
     """``bg`` (H, W, 3) uint8; ``agreement`` (H, W) float32, the fraction of frames within ``BG_TOLERANCE`` of it;
-    ``unknown`` (H, W) bool, ``agreement < BG_MIN_AGREEMENT``; ``free`` (N, H, W) bool, per frame the pixels that
-    agree (the background visible in that frame)."""
+    ``unknown`` (H, W) bool, ``agreement < BG_MIN_AGREEMENT``."""
 
     bg: np.ndarray
     agreement: np.ndarray
     unknown: np.ndarray
-    free: np.ndarray
 
     @property
     def unknown_fraction(self) -> float:
@@ -140,7 +138,7 @@ def estimate_background(frames: np.ndarray, iterations: int = 3) -> BackgroundEs
         est = np.where((count > 0)[..., None], med, est)
     free = _agree(frames, est, BG_TOLERANCE)
     agreement = free.mean(0).astype(np.float32)
-    return BackgroundEstimate(np.clip(np.round(est), 0, 255).astype(np.uint8), agreement, agreement < BG_MIN_AGREEMENT, free)
+    return BackgroundEstimate(np.clip(np.round(est), 0, 255).astype(np.uint8), agreement, agreement < BG_MIN_AGREEMENT)
 
 
 class CameraMotion(NamedTuple):

@@ -44,7 +44,6 @@ from hhor.capture.objects import make_object, object_vertex_colors
 from hhor.capture.render import Light, Part, Renderer, apply_sensor
 from hhor.capture.trajectory import hand_trajectory, slip_transforms
 from hhor.config import HandConfig, SynthesizeConfig
-from hhor.data import WEBXR_HAND_DIR
 from hhor.hand.model import load_hand_model
 from hhor.labels import FOREARM, HAND, OBJECT
 from hhor.video import VideoWriter, write_image
@@ -56,10 +55,9 @@ KEYPOINT_DEPTH_TOLERANCE = 0.02  # a keypoint is visible if the first surface on
 def _hand(cfg: SynthesizeConfig, hand_cfg: HandConfig, model_hand: ModelHand) -> PosableHand:
     if cfg.hand_mesh == "own":
         return model_hand
-    from hhor.capture.webxr_hand import RiggedHand
+    from hhor.capture.webxr_hand import RiggedHand, default_hand_path
 
-    folder = WEBXR_HAND_DIR if cfg.webxr_hand_dir is None else Path(cfg.webxr_hand_dir)
-    path = folder / f"{hand_cfg.render_side}.glb"
+    path = default_hand_path(hand_cfg.render_side, cfg.webxr_hand_dir)
     if not path.is_file():
         where = "the packaged hand is missing: reinstall hhor" if cfg.webxr_hand_dir is None else "see synthesize.webxr_hand_dir"
         raise FileNotFoundError(f"synthesize.hand_mesh is 'webxr' but {path} does not exist ({where})")

@@ -26,7 +26,7 @@ import trimesh
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from hhor.camera import project
+from hhor.camera import project, world_to_camera
 from hhor.capture.groundtruth import GT_FILE, at_frames, load_ground_truth
 from hhor.eval.geometry import kabsch_umeyama, sample_points
 
@@ -128,8 +128,7 @@ def score_fit(fit_path: str | Path, frames_dir: str | Path, capture_npz: str | P
     meta = json.loads((Path(frames_dir) / "frames.json").read_text())
     gt = at_frames(load_ground_truth(capture_npz.parents[1]), meta["source_indices"], str(capture_npz))
     with np.load(fit_path) as fit:
-        w2c = np.tile(np.eye(4), (len(fit["R"]), 1, 1))
-        w2c[:, :3, :3], w2c[:, :3, 3] = fit["R"], fit["T"]
+        w2c = world_to_camera(fit["R"], fit["T"])
         keypoints_2d, observed, K = fit["keypoints_2d"], fit["observed"].astype(bool), fit["K"]
     if len(w2c) != len(gt["w2c"]):
         raise ValueError(f"{fit_path} has {len(w2c)} frames, {frames_dir} {len(gt['w2c'])}")

@@ -46,7 +46,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from hhor.camera import default_intrinsics, project
+from hhor.camera import default_intrinsics, project, world_to_camera
 from hhor.config import FitConfig, MasksConfig
 from hhor.hand.bundle import refine_cameras
 from hhor.hand.keypoints import Keypoints
@@ -89,9 +89,7 @@ class HandFit:
     @property
     def w2c(self) -> np.ndarray:
         """(N, 4, 4) canonical -> camera."""
-        out = np.tile(np.eye(4), (len(self.R), 1, 1))
-        out[:, :3, :3], out[:, :3, 3] = self.R, self.T
-        return out
+        return world_to_camera(self.R, self.T)
 
 
 # ------------------------------------------------------------------------------------------------------- energy

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hhor.camera import world_to_camera
 from hhor.capture.groundtruth import at_frames, load_ground_truth, load_semantic_at_frames
 from hhor.frames import load_frames
 from hhor.hand.export import bounding_sphere, neus_cameras, scene_sphere
@@ -84,8 +85,7 @@ def write_groundtruth_cameras(capture_npz: str | Path, frames_dir: str | Path, f
     idx = json.loads((Path(frames_dir) / "frames.json").read_text())["source_indices"]
     w2c = at_frames(gt, idx, str(capture_npz))["w2c"]
     with np.load(fit_path) as fit:
-        fit_w2c = np.tile(np.eye(4), (len(fit["R"]), 1, 1))
-        fit_w2c[:, :3, :3], fit_w2c[:, :3, 3] = fit["R"], fit["T"]
+        fit_w2c = world_to_camera(fit["R"], fit["T"])
         vertices, observed = fit["vertices"], fit["observed"]
     if len(fit_w2c) != len(w2c):
         raise ValueError(f"{fit_path} has {len(fit_w2c)} frames, {frames_dir} {len(w2c)}")

@@ -7,7 +7,7 @@ from snakemake.utils import validate
 
 from hhor.dataset import is_synthetic, load_objects_sheet, object_section, source_kind
 from hhor.trees import METHOD_TREE, ORACLE_TREE, oracle_overlay, refuse_groundtruth_inputs
-from hhor.video import VIDEO_NAMES, find_background, find_video
+from hhor.video import find_background, require_video
 
 
 validate(config, schema="../schemas/config.schema.yaml")
@@ -47,9 +47,7 @@ def capture_inputs(wildcards):
         return {"video": f"{root}/video.mp4", "bg": f"{root}/bg.png"}
     if source_kind(SHEET.loc[wildcards.obj, "source"]) == "video":  # a video alone: the background is estimated
         return {"video": SHEET.loc[wildcards.obj, "source"]}
-    video = find_video(root)
-    if video is None:
-        raise FileNotFoundError(f"object {wildcards.obj!r}: no video in {root}: expected one of {', '.join(VIDEO_NAMES)}")
+    video = require_video(root)
     background = find_background(root)
     return {"video": str(video)} | ({"bg": str(background)} if background is not None else {})
 
@@ -66,8 +64,10 @@ def _validate_objects():
     ranges the typed config does not check: ``neus.iterations=-5`` in a row stops here, naming the object."""
     sections = [k for k in config if isinstance(config[k], dict)]
     for tree, overlay in TREES.items():
+        # without overrides every row of a tree has the same config: check the tree once, then the rows with overrides
+        plain = next((o for o in SHEET.index if not SHEET.loc[o, "overrides"]), None)
         for obj in SHEET.index:
-            if not overlay and not SHEET.loc[obj, "overrides"]:
+            if not SHEET.loc[obj, "overrides"] and (not overlay or obj != plain):
                 continue  # config.yaml itself is validated above
             merged = {**config, **{name: object_section(config, SHEET, obj, name, overlay) for name in sections}}
             try:
