@@ -127,7 +127,8 @@ rule collect_tables:
         variants=lambda wc: TABLE_VARIANTS.get(wc.table, []),
         sheet=SHEET[["name", "subset"]].to_dict("index"),
         # what NeuS was trained on, per object: written into table1 next to the scores
-        sources=lambda wc: {o: {k: object_config(o, "neus", wc.tree)[k] for k in ("cameras", "semantics")} for o in TABLE_OBJECTS},
+        sources=lambda wc: {o: {k: object_config(o, "neus", wc.tree)[k] for k in ("cameras", "semantics")} for o in TABLE_OBJECTS}
+        if wc.table == "table1" else {},
     log:
         "logs/{tree}/collect_tables/{table}.log",
     threads: 1
