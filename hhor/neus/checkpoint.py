@@ -17,12 +17,8 @@ extraction, renders and evaluation need — model weights, pose corrections (+ d
 codes, which are model weights), the tabulated gate, the pose polish's damping, the scene normalisation, the
 config and the fingerprint, the iteration and the totals — without the optimiser's moments (two more copies of
 every weight), the sampler or the RNG states. The big feature tables of the grid backend (:data:`HALF_PRECISION`)
-are stored as float16 (loading casts them back to float32). Measured on :func:`~hhor.neus.data.toy_scene` with the
-default config (``grid_resolution`` 128), 200 iterations, meshes at ``mesh_resolution`` 192 (cell 0.0105 of the
-bounding radius), float16 against float32 table: the SDF within 6.6e-6; vertices 1.4-1.6e-6 apart on average and
-at most 1.5e-4 (``ours``) / 4.1e-4 (``vanilla``), 1.4 / 3.9 % of a cell, where a lattice sample within ~1e-5 of the
-zero level changed sign (2 of ~30 000 vertices). The file: 28.5 MB instead of 185.3 MB (``vanilla``), 29.6 MB
-instead of 186.3 MB (``ours``); float32 without the moments would be ~57 MB.
+are stored as float16 (loading casts them back to float32): the mesh it gives stays within a few per cent of a
+lattice cell of the float32 one (sizes and differences: docs/results/speed.md, the compact checkpoint).
 """
 
 from __future__ import annotations
